@@ -1,0 +1,228 @@
+"""Saturation of a flux series Q(t): end of the transient, plateau value Q_s
+with an autocorrelation-aware error bar, and a verdict on whether the run
+has saturated.
+
+Order of the computation (``detect_saturation``):
+
+1. End of the transient t_sat: the start index i that maximises the number of
+   effectively independent samples after it, n_eff(i) = (n - i) / g(i), with
+   g(i) the statistical inefficiency of the remainder (Chodera, J. Chem.
+   Theory Comput. 12, 1799, 2016).  A transient inflates both the variance and
+   g of any remainder that still contains it, so cutting it off pays until the
+   cut starts to cost more samples than it saves.  Candidate cuts lie on a
+   grid of at most ``n_candidates`` points in the first ``max_cut`` of the run.
+2. Q_s and its error: mean of the plateau and sqrt(s^2 g / n), g by Sokal's
+   window (analysis.stats).
+3. Verdict.  A run is *not saturated* when
+   (a) its plateau holds fewer than ``n_eff_min`` independent samples (the
+       error bar itself is then unreliable), or
+   (b) the plateau still drifts: the means of its two halves differ by more
+       than ``drift_z`` times their combined error.
+4. How much longer: for (a) alone, the time to reach n_eff_min independent
+   samples at the measured correlation time.  For (b), the transient is
+   fitted by Q(t) = Q_inf + B exp(-t/T) over the whole run; the transient
+   counts as over when |B| exp(-t/T) falls below the error bar that
+   n_eff_min samples would give (s / sqrt(n_eff_min)), and the run needs
+   that time plus the plateau of (a).  If the fit fails the advice is to
+   double the run, marked as a rough estimate.
+
+Times are in the units of t (t0 for the engines' series).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .stats import correlated_mean, statistical_inefficiency
+
+
+@dataclass(frozen=True)
+class Saturation:
+    """The saturation analysis of one series (see the module notes).
+
+    t_sat: end of the transient; mean, error: Q_s and its one-sigma error;
+    g: statistical inefficiency of the plateau in samples; tau_int: its
+    integrated autocorrelation time in units of t; n_eff: independent samples
+    in the plateau; saturated: the verdict; reasons: why not; extra_time: how
+    much longer the run should have gone (0 when saturated); extra_time_rough:
+    the extra time is a rule of thumb rather than a fit; drift: difference of
+    the plateau's second-half and first-half means, drift_error its error.
+    """
+    t_sat: float
+    index: int
+    mean: float
+    error: float
+    g: float
+    tau_int: float
+    n_eff: float
+    duration: float
+    saturated: bool
+    reasons: tuple[str, ...] = field(default_factory=tuple)
+    extra_time: float = 0.0
+    extra_time_rough: bool = False
+    drift: float = 0.0
+    drift_error: float = 0.0
+    relaxation_time: float = math.nan
+
+    @property
+    def needed_duration(self) -> float:
+        return self.duration + self.extra_time
+
+    def as_row(self) -> dict:
+        return {"t_sat": self.t_sat, "Q_s": self.mean, "Q_s_err": self.error,
+                "g": self.g, "tau_int": self.tau_int, "n_eff": self.n_eff,
+                "duration": self.duration, "saturated": self.saturated,
+                "reasons": "; ".join(self.reasons), "extra_time": self.extra_time,
+                "extra_time_rough": self.extra_time_rough, "drift": self.drift,
+                "drift_err": self.drift_error, "relaxation_time": self.relaxation_time}
+
+
+def transient_end(q: np.ndarray, n_candidates: int = 60, max_cut: float = 0.75) -> int:
+    """Index that maximises n_eff of the remainder (step 1 of the module notes)."""
+    q = np.asarray(q, float)
+    n = len(q)
+    if n < 8:
+        return 0
+    last = max(1, int(max_cut * n))
+    candidates = np.unique(np.linspace(0, last, min(n_candidates, last + 1)).astype(int))
+    best, best_neff = 0, -1.0
+    for i in candidates:
+        rest = q[i:]
+        if len(rest) < 4:
+            break
+        if np.ptp(rest) == 0.0:  # a constant remainder: perfectly saturated
+            return int(i)
+        neff = len(rest) / statistical_inefficiency(rest)
+        if neff > best_neff:
+            best, best_neff = int(i), neff
+    return best
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """q(t) = asymptote + amplitude exp(-(t - t_start)/time), fitted by least
+    squares; amplitude_error is its standard error with the residuals'
+    correlation (statistical inefficiency g) taken into account."""
+    asymptote: float
+    amplitude: float
+    time: float
+    amplitude_error: float
+    residual_sd: float
+    t_start: float
+
+    @property
+    def significant(self) -> bool:
+        return abs(self.amplitude) > RELAXATION_Z * self.amplitude_error
+
+    def end(self, tolerance: float) -> float:
+        """When |amplitude| exp(-(t - t_start)/time) falls to tolerance."""
+        if abs(self.amplitude) <= tolerance:
+            return self.t_start
+        return self.t_start + self.time * math.log(abs(self.amplitude) / tolerance)
+
+
+RELAXATION_Z = 4.0  # a fitted transient counts when its amplitude exceeds 4 standard errors
+
+
+def relaxation_fit(t: np.ndarray, q: np.ndarray) -> Relaxation | None:
+    """Fit an exponential relaxation to the whole series, or None if the fit fails."""
+    from scipy.optimize import curve_fit
+
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    tt = t - t[0]
+    span = float(tt[-1]) if len(tt) else 0.0
+    if span <= 0.0 or len(q) < 8:
+        return None
+
+    def model(x, a, b, T):
+        return a + b * np.exp(-x / T)
+
+    tail = q[-max(2, len(q) // 5):]
+    p0 = (float(tail.mean()), float(q[: max(1, len(q) // 20)].mean() - tail.mean()), span / 5.0)
+    dt = span / (len(q) - 1)
+    try:
+        p, cov = curve_fit(model, tt, q, p0=p0, bounds=([-np.inf, -np.inf, dt],
+                                                         [np.inf, np.inf, span * 1e3]),
+                           maxfev=5000)
+    except (RuntimeError, ValueError):
+        return None
+    a, b, T = (float(v) for v in p)
+    resid = q - model(tt, a, b, T)
+    if not (math.isfinite(T) and math.isfinite(b) and np.all(np.isfinite(cov))):
+        return None
+    g = statistical_inefficiency(resid)
+    b_err = math.sqrt(max(float(cov[1, 1]), 0.0) * g)
+    return Relaxation(a, b, T, b_err, float(np.std(resid)), float(t[0]))
+
+
+def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
+                      drift_z: float = 3.0, n_candidates: int = 60,
+                      max_cut: float = 0.75) -> Saturation:
+    """Saturation analysis of the series q(t), equally spaced in t; see the
+    module notes for the order of the steps and the criteria."""
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    if len(t) != len(q):
+        raise ValueError(f"t and q differ in length ({len(t)} and {len(q)})")
+    n = len(q)
+    dt = float(np.median(np.diff(t))) if n > 1 else math.nan
+    duration = float(t[-1] - t[0] + dt) if n > 1 else 0.0
+    if n < 8:
+        return Saturation(t_sat=float(t[0]) if n else math.nan, index=0,
+                          mean=float(q.mean()) if n else math.nan, error=math.inf,
+                          g=1.0, tau_int=math.nan, n_eff=float(n), duration=duration,
+                          saturated=False, reasons=(f"only {n} samples",),
+                          extra_time=max(duration, (8 - n) * (dt if n > 1 else 1.0)),
+                          extra_time_rough=True)
+
+    i = transient_end(q, n_candidates, max_cut)
+    reasons = []
+    extra, rough = 0.0, False
+    fit = relaxation_fit(t, q)
+    relax = math.nan
+    last = int(max_cut * n)
+    if fit is not None and fit.significant and np.ptp(q[i:]) > 0.0:
+        relax = fit.time
+        tolerance = correlated_mean(q[i:]).error
+        t_end = fit.end(tolerance)
+        if t_end > t[i]:
+            j = int(np.searchsorted(t, t_end))
+            if j > last:
+                reasons.append(f"transient still decaying: fitted relaxation time {fit.time:.3g}, "
+                               f"within the error bar only at t = {t_end:.4g}")
+                est_tail = correlated_mean(q[last:])
+                extra = max(t_end + n_eff_min * est_tail.g * dt - (t[0] + duration),
+                            0.25 * duration)
+                i = last
+            else:
+                i = j
+    plateau = q[i:]
+    est = correlated_mean(plateau)
+    if np.ptp(plateau) == 0.0:  # e.g. a bed at rest: Q = 0 exactly
+        return Saturation(t_sat=float(t[i]), index=i, mean=est.mean, error=0.0, g=1.0,
+                          tau_int=0.5 * dt, n_eff=float(len(plateau)), duration=duration,
+                          saturated=True)
+    if est.n_eff < n_eff_min:
+        reasons.append(f"plateau has {est.n_eff:.1f} independent samples "
+                       f"(fewer than {n_eff_min:g})")
+        extra = max(extra, (n_eff_min - est.n_eff) * est.g * dt)
+    half = len(plateau) // 2
+    first, second = plateau[:half], plateau[half:]
+    # Both halves share the plateau's correlation time; each half's own g
+    # would be noisier.
+    var = float(plateau.var(ddof=1))
+    drift = float(second.mean() - first.mean())
+    drift_err = math.sqrt(var * est.g / max(len(first), 1) + var * est.g / max(len(second), 1))
+    if abs(drift) > drift_z * drift_err:
+        reasons.append(f"plateau drifts by {drift:.3g} +- {drift_err:.2g} between its halves")
+        if extra == 0.0:  # no fitted transient to go by: a rule of thumb
+            extra, rough = duration, True
+    saturated = not reasons
+    return Saturation(t_sat=float(t[i]), index=i, mean=est.mean, error=est.error, g=est.g,
+                      tau_int=0.5 * est.g * dt, n_eff=est.n_eff, duration=duration,
+                      saturated=saturated, reasons=tuple(reasons),
+                      extra_time=0.0 if saturated else float(extra), extra_time_rough=rough,
+                      drift=drift, drift_error=drift_err, relaxation_time=relax)
