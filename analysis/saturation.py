@@ -103,18 +103,23 @@ def transient_end(q: np.ndarray, n_candidates: int = 60, max_cut: float = 0.75) 
 @dataclass(frozen=True)
 class Relaxation:
     """q(t) = asymptote + amplitude exp(-(t - t_start)/time), fitted by least
-    squares; amplitude_error is its standard error with the residuals'
-    correlation (statistical inefficiency g) taken into account."""
+    squares over [t_start, t_start + span].  change = amplitude (1 -
+    exp(-span/time)) is the fitted change over the run, change_error its
+    standard error (delta method) with the residuals' correlation
+    (statistical inefficiency g) taken into account: unlike the amplitude
+    alone it stays well determined when time >> span and the transient looks
+    like a straight line."""
     asymptote: float
     amplitude: float
     time: float
-    amplitude_error: float
+    change: float
+    change_error: float
     residual_sd: float
     t_start: float
 
     @property
     def significant(self) -> bool:
-        return abs(self.amplitude) > RELAXATION_Z * self.amplitude_error
+        return abs(self.change) > RELAXATION_Z * self.change_error
 
     def end(self, tolerance: float) -> float:
         """When |amplitude| exp(-(t - t_start)/time) falls to tolerance."""
@@ -123,7 +128,7 @@ class Relaxation:
         return self.t_start + self.time * math.log(abs(self.amplitude) / tolerance)
 
 
-RELAXATION_Z = 4.0  # a fitted transient counts when its amplitude exceeds 4 standard errors
+RELAXATION_Z = 4.0  # a fitted transient counts when its change exceeds 4 standard errors
 
 
 def relaxation_fit(t: np.ndarray, q: np.ndarray) -> Relaxation | None:
@@ -141,21 +146,54 @@ def relaxation_fit(t: np.ndarray, q: np.ndarray) -> Relaxation | None:
         return a + b * np.exp(-x / T)
 
     tail = q[-max(2, len(q) // 5):]
-    p0 = (float(tail.mean()), float(q[: max(1, len(q) // 20)].mean() - tail.mean()), span / 5.0)
+    head = q[: max(1, len(q) // 20)]
     dt = span / (len(q) - 1)
-    try:
-        p, cov = curve_fit(model, tt, q, p0=p0, bounds=([-np.inf, -np.inf, dt],
-                                                         [np.inf, np.inf, span * 1e3]),
-                           maxfev=5000)
-    except (RuntimeError, ValueError):
+    best = None
+    for T0 in (span / 20.0, span / 5.0, span, 5.0 * span):  # several starts: the fit is not convex
+        p0 = (float(tail.mean()), float(head.mean() - tail.mean()), T0)
+        try:
+            p, cov = curve_fit(model, tt, q, p0=p0, bounds=([-np.inf, -np.inf, dt],
+                                                             [np.inf, np.inf, span * 1e3]),
+                               maxfev=5000)
+        except (RuntimeError, ValueError):
+            continue
+        sse = float(np.sum((q - model(tt, *p)) ** 2))
+        if best is None or sse < best[0]:
+            best = (sse, p, cov)
+    if best is None:
         return None
+    _, p, cov = best
     a, b, T = (float(v) for v in p)
     resid = q - model(tt, a, b, T)
     if not (math.isfinite(T) and math.isfinite(b) and np.all(np.isfinite(cov))):
         return None
     g = statistical_inefficiency(resid)
-    b_err = math.sqrt(max(float(cov[1, 1]), 0.0) * g)
-    return Relaxation(a, b, T, b_err, float(np.std(resid)), float(t[0]))
+    decay = math.exp(-span / T)
+    change = b * (1.0 - decay)
+    jac = np.array([1.0 - decay, -b * decay * span / T ** 2])
+    change_err = math.sqrt(max(float(jac @ cov[1:, 1:] @ jac), 0.0) * g)
+    return Relaxation(a, b, T, change, change_err, float(np.std(resid)), float(t[0]))
+
+
+def _duration_for(fit: Relaxation, q: np.ndarray, t: np.ndarray, dt: float, duration: float,
+                  n_eff_min: float, max_cut: float) -> float:
+    """The run length D at which the fitted transient ends within max_cut D and
+    leaves a plateau of n_eff_min independent samples, the transient's end
+    being where it falls to the plateau's error bar sd sqrt(g dt / L_plateau),
+    itself shrinking as D grows: iterated to a fixed point, plus 10 %."""
+    tail = q[int(max_cut * len(q)):]
+    g = correlated_mean(tail).g
+    sd = fit.residual_sd
+    D = duration
+    for _ in range(50):
+        plateau = D  # the longest plateau possible: the smallest tolerance, the latest end
+        tolerance = sd * math.sqrt(g * dt / plateau)
+        t_end = fit.end(tolerance) - t[0]
+        D_new = max(t_end / max_cut, t_end + n_eff_min * g * dt, duration)
+        if abs(D_new - D) < 1e-3 * D:
+            break
+        D = D_new
+    return 1.1 * D_new
 
 
 def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
@@ -193,9 +231,8 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
             if j > last:
                 reasons.append(f"transient still decaying: fitted relaxation time {fit.time:.3g}, "
                                f"within the error bar only at t = {t_end:.4g}")
-                est_tail = correlated_mean(q[last:])
-                extra = max(t_end + n_eff_min * est_tail.g * dt - (t[0] + duration),
-                            0.25 * duration)
+                extra = _duration_for(fit, q, t, dt, duration, n_eff_min, max_cut) - duration
+                extra = max(extra, 0.25 * duration)
                 i = last
             else:
                 i = j
