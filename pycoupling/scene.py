@@ -251,8 +251,9 @@ class Edmd:
     tc: the TC model's duration (Luding & McNamara 1998): a collision within tc
     of either grain's previous one is elastic; 0 switches the model off.
     dt_drag: interval of the drag's velocity updates.
-    sleep: put grains at rest to sleep (see pycoupling.edmd.engine for the
-    criterion); sleep_velocity: the speed below which a grain may sleep.
+    sleep: put grains at rest to sleep (criterion in
+    pycoupling.edmd.core.drag_and_sleep): a grain whose speed stayed below
+    sleep_velocity for sleep_time t0 while touching static grains.
     temperature: initial kinetic temperature of a gas (k T / m, in g d).
     collapse_interval: inelastic collapse is declared when a grain has 32
     collisions in a row, each less than collapse_interval t0 after the last.
@@ -261,6 +262,7 @@ class Edmd:
     dt_drag: float = 0.01
     sleep: bool = True
     sleep_velocity: float = 0.02
+    sleep_time: float = 0.1
     temperature: float = 1.0
     collapse_interval: float = 1e-10
 
@@ -270,6 +272,7 @@ class Edmd:
                self.dt_drag, "a number in [1e-6, 1] t0")
         _check(isinstance(self.sleep, bool), "edmd.sleep", self.sleep, "true or false")
         _positive("edmd.sleep_velocity", self.sleep_velocity)
+        _positive("edmd.sleep_time", self.sleep_time)
         _non_negative("edmd.temperature", self.temperature)
         _check(_is_number(self.collapse_interval) and 0 < self.collapse_interval < 1e-3,
                "edmd.collapse_interval", self.collapse_interval, "a number in (0, 1e-3) t0")
@@ -281,10 +284,14 @@ class Liggghts:
 
     t_contact: target binary contact duration in t0 (smaller is harder);
     timestep_fraction: dt = timestep_fraction * t_contact.
+    contact_velocity: the impact speed, in sqrt(g d), at which a head-on Hertz
+    contact of two mean grains lasts t_contact (Hertz durations vary as
+    speed^(-1/5)); for Hooke, LIGGGHTS' characteristic velocity.
     """
     contact_model: str = "hertz"
     t_contact: float = 0.01
     timestep_fraction: float = 0.05
+    contact_velocity: float = 1.0
     diameter_m: float = 1e-3
     density: float = 2650.0
     poisson_ratio: float = 0.3
@@ -300,6 +307,9 @@ class Liggghts:
                "liggghts.t_contact", self.t_contact, "a number in [1e-5, 0.5] t0")
         _check(_is_number(self.timestep_fraction) and 0 < self.timestep_fraction <= 0.5,
                "liggghts.timestep_fraction", self.timestep_fraction, "a number in (0, 0.5]")
+        _check(_is_number(self.contact_velocity) and 1e-3 <= self.contact_velocity <= 1e3,
+               "liggghts.contact_velocity", self.contact_velocity,
+               "a number in [1e-3, 1e3] sqrt(g d)")
         _positive("liggghts.diameter_m", self.diameter_m)
         _positive("liggghts.density", self.density)
         _check(_is_number(self.poisson_ratio) and 0 <= self.poisson_ratio < 0.5,
