@@ -1,0 +1,582 @@
+"""The scheduler of the event-driven engine (numba): cells, predictions,
+event processing, the drag's velocity updates, sleeping grains.
+
+State lives in a few arrays, owned by pycoupling.edmd.engine.Simulation:
+  F[i, col]  floats: position, velocity, spin at the grain's own time T,
+             radius, inverse mass, TC and sleep bookkeeping (columns below)
+  S[i, col]  ints: fixed / asleep flags, collision counter, cell, links
+  event arrays EVT (time), EVK (kind), EVP (partner or direction), EVC
+             (the partner's collision counter when the event was predicted:
+             a different counter now means the event is stale)
+  heap, hpos: the queue (pycoupling.edmd.queue)
+  head:      first grain of each cell (doubly linked lists through S)
+  P, IP:     float and int parameters; CNT: counters and status; ACC:
+             accumulators (collision virial); LOG: the event log (tests)
+
+Times: one global clock in double precision and a local time per grain
+(Lubachevsky's lazy update): a grain's state is moved forward only when it
+takes part in an event.  Over 1e6 t0 the clock's resolution is 1e-10 t0,
+well below t_c = 1e-4 t0, so no re-zeroing of the clock is needed.
+
+Static grains (fixed, or asleep) never move and have no events of their
+own; mobile grains predict their contacts with them.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..fluid import profile_value, relax_velocity
+from .kernels import INF, collide, fall_time, free_pair_time, rise_time, static_pair_time
+from .queue import heap_update
+
+# float columns
+X, Y, VX, VY, W, T, A, INVM, M, TLAST, SLOW, TSTATIC = range(12)
+NF = 12
+# int columns
+FIXED, ASLEEP, COUNT, CX, CY, NEXT, PREV, SHORT = range(8)
+NS = 8
+# event kinds
+EV_NONE, EV_COLL, EV_CELL, EV_LID = 0, 1, 2, 3
+# float parameters
+(P_L, P_H, P_G, P_R, P_MU, P_BETA0, P_Q, P_TC, P_YMIN, P_CSX, P_CSY, P_COLLAPSE,
+ P_VSLEEP, P_TSLEEP, P_LID, P_USTAR, P_KAPPA, P_H0, P_DELTA, P_TAU, P_YS,
+ P_OVERLAP_TOL) = range(22)
+NP = 22
+# int parameters
+IP_NCX, IP_NCY, IP_PERIODIC_Y, IP_LID, IP_SLEEP, IP_LOG, IP_PROFILE, IP_DRAG_LAW = range(8)
+NIP = 8
+# counters
+(C_PAIR, C_STATIC, C_CELL, C_LIDHIT, C_STALE, C_WAKE, C_SLEEP, C_DRAG, C_STATUS,
+ C_BAD_I, C_BAD_J, C_LOGN, C_TC) = range(13)
+NC = 13
+# status codes
+ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_LOST = 0, 1, 2, 3
+# accumulators
+ACC_VIRIAL = 0
+
+
+@numba.njit(cache=True, inline="always")
+def is_static(S, i):
+    return S[i, FIXED] != 0 or S[i, ASLEEP] != 0
+
+
+@numba.njit(cache=True, inline="always")
+def wrap(d, L):
+    return d - L * math.floor(d / L + 0.5)
+
+
+@numba.njit(cache=True, inline="always")
+def pos_at(F, S, i, t, g):
+    """(x, y, vx, vy) of grain i at time t, without moving it."""
+    if is_static(S, i):
+        return F[i, X], F[i, Y], 0.0, 0.0
+    dt = t - F[i, T]
+    return (F[i, X] + F[i, VX] * dt, F[i, Y] + F[i, VY] * dt - 0.5 * g * dt * dt,
+            F[i, VX], F[i, VY] - g * dt)
+
+
+@numba.njit(cache=True, inline="always")
+def advance(F, S, i, t, g):
+    if is_static(S, i):
+        return
+    dt = t - F[i, T]
+    if dt != 0.0:
+        F[i, X] += F[i, VX] * dt
+        F[i, Y] += F[i, VY] * dt - 0.5 * g * dt * dt
+        F[i, VY] -= g * dt
+    F[i, T] = t
+
+
+@numba.njit(cache=True, inline="always")
+def last_time_above(y, vy, g, level):
+    """Last time >= 0 at which y + vy t - g t^2/2 >= level (g > 0); -1 if never."""
+    disc = vy * vy - 2.0 * g * (level - y)
+    if disc < 0.0:
+        return -1.0
+    return (vy + math.sqrt(disc)) / g
+
+
+# -- cells ---------------------------------------------------------------------
+@numba.njit(cache=True)
+def cell_insert(S, head, ncx, i, cx, cy):
+    c = cy * ncx + cx
+    S[i, CX] = cx
+    S[i, CY] = cy
+    S[i, PREV] = -1
+    S[i, NEXT] = head[c]
+    if head[c] >= 0:
+        S[head[c], PREV] = i
+    head[c] = i
+
+
+@numba.njit(cache=True)
+def cell_remove(S, head, ncx, i):
+    c = S[i, CY] * ncx + S[i, CX]
+    p, n = S[i, PREV], S[i, NEXT]
+    if p >= 0:
+        S[p, NEXT] = n
+    else:
+        head[c] = n
+    if n >= 0:
+        S[n, PREV] = p
+
+
+@numba.njit(cache=True)
+def cell_of(x, y, P, IP):
+    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    cx = int(math.floor(x / P[P_CSX]))
+    cx = min(max(cx, 0), ncx - 1)
+    cy = int(math.floor((y - P[P_YMIN]) / P[P_CSY]))
+    if IP[IP_PERIODIC_Y]:
+        cy = cy % ncy
+    else:
+        cy = min(max(cy, 0), ncy - 1)
+    return cx, cy
+
+
+@numba.njit(cache=True)
+def cell_time(F, S, P, IP, i, now):
+    """Time from `now` until grain i leaves its cell, and the direction
+    (0: -x, 1: +x, 2: -y, 3: +y).  The bottom and top rows of a bed's grid
+    are open downwards and upwards."""
+    g = P[P_G]
+    x, y, vx, vy = pos_at(F, S, i, now, g)
+    cx, cy = S[i, CX], S[i, CY]
+    best = INF
+    d = -1
+    if vx > 0.0:
+        t = ((cx + 1) * P[P_CSX] - x) / vx
+        best, d = max(t, 0.0), 1
+    elif vx < 0.0:
+        t = (cx * P[P_CSX] - x) / vx
+        best, d = max(t, 0.0), 0
+    ncy = IP[IP_NCY]
+    periodic = IP[IP_PERIODIC_Y] != 0
+    lo = P[P_YMIN] + cy * P[P_CSY]
+    hi = lo + P[P_CSY]
+    if periodic or cy < ncy - 1:
+        t = rise_time(min(y, hi), vy, g, hi)
+        if t < best:
+            best, d = t, 3
+    if periodic or cy > 0:
+        t = fall_time(max(y, lo), vy, g, lo)
+        if t < best:
+            best, d = t, 2
+    return best, d
+
+
+# -- predictions -------------------------------------------------------------------
+@numba.njit(cache=True)
+def set_event(EVT, EVK, EVP, EVC, heap, hpos, i, t, kind, partner, count):
+    EVT[i] = t
+    EVK[i] = kind
+    EVP[i] = partner
+    EVC[i] = count
+    heap_update(EVT, heap, hpos, i)
+
+
+@numba.njit(cache=True)
+def static_time(F, S, P, IP, i, k, now, horizon):
+    """Contact time of mobile i with static k, searched up to `horizon`."""
+    g = P[P_G]
+    xi, yi, vxi, vyi = pos_at(F, S, i, now, g)
+    rx = wrap(xi - F[k, X], P[P_L])
+    ry = yi - F[k, Y]
+    if IP[IP_PERIODIC_Y]:
+        ry = wrap(ry, P[P_H])
+    sigma = F[i, A] + F[k, A]
+    if g > 0.0:
+        h = last_time_above(yi, vyi, g, F[k, Y] - sigma)
+        if h < 0.0:
+            return INF
+        horizon = min(horizon, h)
+    return static_pair_time(rx, ry, vxi, vyi, g, sigma, horizon)
+
+
+@numba.njit(cache=True)
+def mobile_time(F, S, P, IP, i, k, now):
+    g = P[P_G]
+    xi, yi, vxi, vyi = pos_at(F, S, i, now, g)
+    xk, yk, vxk, vyk = pos_at(F, S, k, now, g)
+    rx = wrap(xi - xk, P[P_L])
+    ry = yi - yk
+    if IP[IP_PERIODIC_Y]:
+        ry = wrap(ry, P[P_H])
+    return free_pair_time(rx, ry, vxi - vxk, vyi - vyk, F[i, A] + F[k, A])
+
+
+@numba.njit(cache=True)
+def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
+    """Find grain i's earliest event from `now` and queue it.  With notify,
+    also give each mobile neighbour k the contact with i when it comes before
+    k's own queued event (i's trajectory has just changed)."""
+    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    periodic = IP[IP_PERIODIC_Y] != 0
+    cx, cy = S[i, CX], S[i, CY]
+    if is_static(S, i):
+        if notify:
+            for dy in range(-1, 2):
+                yy = cy + dy
+                if periodic:
+                    yy %= ncy
+                elif yy < 0 or yy >= ncy:
+                    continue
+                for dx in range(-1, 2):
+                    k = head[yy * ncx + (cx + dx) % ncx]
+                    while k >= 0:
+                        if k != i and not is_static(S, k):
+                            tk = static_time(F, S, P, IP, k, i, now, EVT[k] - now)
+                            if now + tk < EVT[k]:
+                                set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + tk, EV_COLL,
+                                          i, S[i, COUNT])
+                        k = S[k, NEXT]
+        set_event(EVT, EVK, EVP, EVC, heap, hpos, i, INF, EV_NONE, -1, 0)
+        return
+    best, d = cell_time(F, S, P, IP, i, now)
+    kind = EV_CELL
+    partner = d
+    if IP[IP_LID]:
+        x, y, vx, vy = pos_at(F, S, i, now, P[P_G])
+        level = P[P_LID] - F[i, A]
+        if y < level:
+            t = rise_time(y, vy, P[P_G], level)
+        else:
+            t = 0.0 if vy > 0.0 else INF
+        if t < best:
+            best, kind, partner = t, EV_LID, -1
+    for dy in range(-1, 2):
+        yy = cy + dy
+        if periodic:
+            yy %= ncy
+        elif yy < 0 or yy >= ncy:
+            continue
+        for dx in range(-1, 2):
+            k = head[yy * ncx + (cx + dx) % ncx]
+            while k >= 0:
+                if k != i:
+                    if is_static(S, k):
+                        t = static_time(F, S, P, IP, i, k, now, best)
+                    else:
+                        t = mobile_time(F, S, P, IP, i, k, now)
+                        if notify and now + t < EVT[k]:
+                            set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + t, EV_COLL, i,
+                                      S[i, COUNT])
+                    if t < best:
+                        best, kind, partner = t, EV_COLL, k
+                k = S[k, NEXT]
+    count = S[partner, COUNT] if kind == EV_COLL else 0
+    set_event(EVT, EVK, EVP, EVC, heap, hpos, i, now + best, kind, partner, count)
+
+
+# -- sleeping -------------------------------------------------------------------
+@numba.njit(cache=True)
+def wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, j, now):
+    """Wake grain j and, in cascade, the sleeping grains resting on it (in
+    contact within 1e-3 d and with their centre higher): a grain must not
+    stay asleep above a support that moves."""
+    stack = np.empty(64, np.int64)
+    woken = np.empty(64, np.int64)
+    nstack = 0
+    nwoken = 0
+    stack[nstack] = j
+    nstack += 1
+    S[j, ASLEEP] = 0
+    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    periodic = IP[IP_PERIODIC_Y] != 0
+    while nstack > 0:
+        nstack -= 1
+        u = stack[nstack]
+        F[u, INVM] = 1.0 / F[u, M]
+        F[u, T] = now
+        F[u, VX] = 0.0
+        F[u, VY] = 0.0
+        F[u, W] = 0.0
+        F[u, SLOW] = now
+        S[u, COUNT] += 1
+        CNT[C_WAKE] += 1
+        if nwoken == len(woken):
+            woken = np.concatenate((woken, np.empty(len(woken), np.int64)))
+        woken[nwoken] = u
+        nwoken += 1
+        cx, cy = S[u, CX], S[u, CY]
+        for dy in range(-1, 2):
+            yy = cy + dy
+            if periodic:
+                yy %= ncy
+            elif yy < 0 or yy >= ncy:
+                continue
+            for dx in range(-1, 2):
+                k = head[yy * ncx + (cx + dx) % ncx]
+                while k >= 0:
+                    if S[k, ASLEEP] != 0 and F[k, Y] > F[u, Y]:
+                        rx = wrap(F[k, X] - F[u, X], P[P_L])
+                        ry = F[k, Y] - F[u, Y]
+                        if math.sqrt(rx * rx + ry * ry) < F[k, A] + F[u, A] + 1e-3:
+                            S[k, ASLEEP] = 0
+                            if nstack == len(stack):
+                                stack = np.concatenate((stack, np.empty(len(stack), np.int64)))
+                            stack[nstack] = k
+                            nstack += 1
+                    k = S[k, NEXT]
+    for m in range(nwoken):
+        predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, woken[m], now, True)
+
+
+# -- event processing ---------------------------------------------------------------
+@numba.njit(cache=True)
+def log_event(LOG, CNT, t, i, j, kind):
+    n = CNT[C_LOGN]
+    if n < LOG.shape[0]:
+        LOG[n, 0] = t
+        LOG[n, 1] = i
+        LOG[n, 2] = j
+        LOG[n, 3] = kind
+        CNT[C_LOGN] = n + 1
+
+
+@numba.njit(cache=True)
+def process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, ACC, LOG,
+                      i, j, now):
+    g = P[P_G]
+    advance(F, S, i, now, g)
+    advance(F, S, j, now, g)
+    rx = wrap(F[i, X] - F[j, X], P[P_L])
+    ry = F[i, Y] - F[j, Y]
+    if IP[IP_PERIODIC_Y]:
+        ry = wrap(ry, P[P_H])
+    dist = math.sqrt(rx * rx + ry * ry)
+    sigma = F[i, A] + F[j, A]
+    if dist < sigma - P[P_OVERLAP_TOL]:
+        CNT[C_STATUS] = ST_OVERLAP
+        CNT[C_BAD_I] = i
+        CNT[C_BAD_J] = j
+        return
+    nx, ny = rx / dist, ry / dist
+    gn = (F[i, VX] - F[j, VX]) * nx + (F[i, VY] - F[j, VY]) * ny
+    if S[j, ASLEEP] != 0 and -gn > P[P_VSLEEP]:
+        wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, j, now)
+    static_j = is_static(S, j)
+    r, mu, beta0 = P[P_R], P[P_MU], P[P_BETA0]
+    tc = P[P_TC]
+    if tc > 0.0 and (now - F[i, TLAST] < tc or (not static_j and now - F[j, TLAST] < tc)):
+        # TC model (Luding & McNamara 1998): elastic and smooth
+        r, mu, beta0 = 1.0, 0.0, -1.0
+        CNT[C_TC] += 1
+    inv_mj = 0.0 if static_j else F[j, INVM]
+    vxi, vyi, wi, vxj, vyj, wj, Pn, beta = collide(
+        F[i, VX], F[i, VY], F[i, W], F[i, A], F[i, INVM],
+        F[j, VX], F[j, VY], F[j, W], F[j, A], inv_mj, nx, ny, P[P_Q], r, mu, beta0)
+    F[i, VX], F[i, VY], F[i, W] = vxi, vyi, wi
+    ACC[ACC_VIRIAL] += dist * Pn
+    # inelastic collapse: many collisions in a row, each within collapse_interval
+    if now - F[i, TLAST] < P[P_COLLAPSE]:
+        S[i, SHORT] += 1
+    else:
+        S[i, SHORT] = 0
+    F[i, TLAST] = now
+    S[i, COUNT] += 1
+    vs = P[P_VSLEEP]
+    if vxi * vxi + vyi * vyi > vs * vs:
+        F[i, SLOW] = now
+    bad = S[i, SHORT] >= 32
+    if static_j:
+        F[i, TSTATIC] = now
+        CNT[C_STATIC] += 1
+    else:
+        F[j, VX], F[j, VY], F[j, W] = vxj, vyj, wj
+        if now - F[j, TLAST] < P[P_COLLAPSE]:
+            S[j, SHORT] += 1
+        else:
+            S[j, SHORT] = 0
+        F[j, TLAST] = now
+        S[j, COUNT] += 1
+        if vxj * vxj + vyj * vyj > vs * vs:
+            F[j, SLOW] = now
+        bad = bad or S[j, SHORT] >= 32
+        CNT[C_PAIR] += 1
+    if IP[IP_LOG]:
+        log_event(LOG, CNT, now, i, j, EV_COLL)
+    if bad:
+        CNT[C_STATUS] = ST_COLLAPSE
+        CNT[C_BAD_I] = i
+        CNT[C_BAD_J] = j
+        return
+    predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+    if not static_j:
+        predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, j, now, True)
+
+
+@numba.njit(cache=True)
+def process_cell(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, i, d, now):
+    advance(F, S, i, now, P[P_G])
+    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    cx, cy = S[i, CX], S[i, CY]
+    cell_remove(S, head, ncx, i)
+    if d == 1:
+        cx += 1
+        if cx == ncx:
+            cx = 0
+            F[i, X] -= P[P_L]
+    elif d == 0:
+        cx -= 1
+        if cx < 0:
+            cx = ncx - 1
+            F[i, X] += P[P_L]
+    elif d == 3:
+        cy += 1
+        if cy == ncy:
+            cy = 0
+            F[i, Y] -= P[P_H]
+    else:
+        cy -= 1
+        if cy < 0:
+            cy = ncy - 1
+            F[i, Y] += P[P_H]
+    cell_insert(S, head, ncx, i, cx, cy)
+    CNT[C_CELL] += 1
+    predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+
+
+@numba.njit(cache=True)
+def run_until(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, ACC, LOG, t_stop,
+              max_events):
+    """Process events in time order up to t_stop (or max_events of them).
+    Returns the number processed; CNT[C_STATUS] says if it stopped on an error."""
+    n = 0
+    while n < max_events:
+        i = heap[0]
+        now = EVT[i]
+        if now > t_stop:
+            break
+        n += 1
+        kind = EVK[i]
+        if kind == EV_COLL:
+            j = EVP[i]
+            if S[j, COUNT] != EVC[i]:
+                CNT[C_STALE] += 1
+                predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, False)
+                continue
+            process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, ACC,
+                              LOG, i, j, now)
+            if CNT[C_STATUS] != ST_OK:
+                break
+        elif kind == EV_CELL:
+            process_cell(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, i, EVP[i],
+                         now)
+        elif kind == EV_LID:
+            advance(F, S, i, now, P[P_G])
+            F[i, VY] = -P[P_R] * abs(F[i, VY])
+            S[i, COUNT] += 1
+            CNT[C_LIDHIT] += 1
+            if IP[IP_LOG]:
+                log_event(LOG, CNT, now, i, -1, EV_LID)
+            predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+        else:
+            EVT[i] = INF
+            heap_update(EVT, heap, hpos, i)
+    return n
+
+
+@numba.njit(cache=True)
+def drag_and_sleep(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, now, dt,
+                   apply_drag):
+    """At time `now`: the drag's velocity update over the past interval dt
+    for every mobile grain, exact for the linear law at fixed height
+    (pycoupling.fluid.relax_velocity), and the sleep test.
+
+    Sleep criterion (edmd.sleep): a mobile grain falls asleep when its speed
+    and its rim speed |a w| have stayed below sleep_velocity for sleep_time,
+    and it touched a static grain (fixed or asleep) within that time.  A
+    sleeping grain is static (an infinite mass) and feels no drag; it wakes
+    when hit with a normal speed above sleep_velocity, or when a grain it
+    rests on wakes.
+    """
+    n = F.shape[0]
+    g = P[P_G]
+    changed = np.empty(n, np.int64)
+    nchanged = 0
+    vs = P[P_VSLEEP]
+    tsleep = P[P_TSLEEP]
+    sleep_on = IP[IP_SLEEP] != 0
+    for i in range(n):
+        if is_static(S, i):
+            continue
+        dtl = now - F[i, T]
+        vy = F[i, VY] - g * dtl
+        vx = F[i, VX]
+        moved = False
+        if apply_drag:
+            y = F[i, Y] + F[i, VY] * dtl - 0.5 * g * dtl * dtl
+            u = P[P_USTAR] * profile_value(y - P[P_YS], IP[IP_PROFILE], P[P_KAPPA], P[P_H0],
+                                           P[P_DELTA])
+            vnew = relax_velocity(vx, u, dt, P[P_TAU], IP[IP_DRAG_LAW])
+            if vnew != vx:
+                advance(F, S, i, now, g)
+                F[i, VX] = vnew
+                vx = vnew
+                moved = True
+        if sleep_on:
+            a = F[i, A]
+            if vx * vx + vy * vy > vs * vs or abs(a * F[i, W]) > vs:
+                F[i, SLOW] = now
+            elif now - F[i, SLOW] >= tsleep and now - F[i, TSTATIC] <= tsleep:
+                advance(F, S, i, now, g)
+                S[i, ASLEEP] = 1
+                F[i, VX] = 0.0
+                F[i, VY] = 0.0
+                F[i, W] = 0.0
+                F[i, INVM] = 0.0
+                CNT[C_SLEEP] += 1
+                moved = True
+        if moved:
+            S[i, COUNT] += 1
+            changed[nchanged] = i
+            nchanged += 1
+    CNT[C_DRAG] += 1
+    for m in range(nchanged):
+        predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, changed[m], now, True)
+
+
+@numba.njit(cache=True)
+def synchronise(F, S, now, g):
+    """Move every mobile grain to time `now` (for output and measurements)."""
+    for i in range(F.shape[0]):
+        advance(F, S, i, now, g)
+
+
+@numba.njit(cache=True)
+def find_overlaps(F, S, P, IP, head, tol, now):
+    """Number of pairs overlapping by more than tol at time `now`, and the worst."""
+    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    periodic = IP[IP_PERIODIC_Y] != 0
+    count = 0
+    fi, fj = -1, -1
+    worst = 0.0
+    for i in range(F.shape[0]):
+        cx, cy = S[i, CX], S[i, CY]
+        for dy in range(-1, 2):
+            yy = cy + dy
+            if periodic:
+                yy %= ncy
+            elif yy < 0 or yy >= ncy:
+                continue
+            for dx in range(-1, 2):
+                k = head[yy * ncx + (cx + dx) % ncx]
+                while k >= 0:
+                    if k > i:
+                        xi, yi, _, _ = pos_at(F, S, i, now, P[P_G])
+                        xk, yk, _, _ = pos_at(F, S, k, now, P[P_G])
+                        rx = wrap(xi - xk, P[P_L])
+                        ry = yi - yk
+                        if periodic:
+                            ry = wrap(ry, P[P_H])
+                        ov = F[i, A] + F[k, A] - math.sqrt(rx * rx + ry * ry)
+                        if ov > tol:
+                            count += 1
+                            if ov > worst:
+                                worst, fi, fj = ov, i, k
+                    k = S[k, NEXT]
+    return count, fi, fj, worst
