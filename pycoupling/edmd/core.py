@@ -489,7 +489,8 @@ def drag_and_sleep(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, now, 
 
     Sleep criterion (edmd.sleep): a mobile grain falls asleep when its speed
     and its rim speed |a w| have stayed below sleep_velocity for sleep_time,
-    and it touched a static grain (fixed or asleep) within that time.  A
+    and it touched a static grain (fixed or asleep) within that time (so a
+    grain slowing at the top of a hop never sleeps).  A
     sleeping grain is static (an infinite mass) and feels no drag; it wakes
     when hit with a normal speed above sleep_velocity, or when a grain it
     rests on wakes.
@@ -522,7 +523,7 @@ def drag_and_sleep(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, now, 
             a = F[i, A]
             if vx * vx + vy * vy > vs * vs or abs(a * F[i, W]) > vs:
                 F[i, SLOW] = now
-            elif now - F[i, SLOW] >= tsleep and now - F[i, TSTATIC] <= tsleep:
+            elif now - F[i, SLOW] >= tsleep and F[i, TSTATIC] > F[i, SLOW]:
                 advance(F, S, i, now, g)
                 S[i, ASLEEP] = 1
                 F[i, VX] = 0.0

@@ -31,6 +31,11 @@ from .kernels import INF
 from .queue import heap_build
 
 GRID_MARGIN = 40.0  # d of cells above the initial bed; higher grains share the open top row
+# A deposited bed has exact contacts at rest: hard grains falling from there collide
+# at vanishing speeds, ever faster (a degenerate collapse, even with the TC model).
+# All heights are stretched by this factor about the lowest grain, which opens every
+# supporting contact by about 1e-3 d and never closes a gap (all |dy| grow).
+BED_LIFT = 1e-3
 
 
 class Simulation:
@@ -50,7 +55,10 @@ class Simulation:
         a = 0.5 * bed.diameter
         mass = bed.diameter ** g.mass_exponent
         F[:, c.X] = np.mod(bed.x, bed.width)
-        F[:, c.Y] = bed.y
+        if scene.is_gas:
+            F[:, c.Y] = bed.y
+        else:
+            F[:, c.Y] = bed.y.min() + (bed.y - bed.y.min()) * (1.0 + BED_LIFT)
         F[:, c.A] = a
         F[:, c.M] = mass
         F[:, c.INVM] = np.where(bed.fixed, 0.0, 1.0 / mass)
@@ -141,6 +149,14 @@ class Simulation:
         self.ACC = np.zeros(1)
         self.LOG = np.zeros((max(log_events, 1), 4))
         self.time = 0.0
+        if e.sleep and velocities is None and not scene.is_gas:
+            # the deposited bed is at rest, each grain held by two others: the grains
+            # that the fluid cannot push start asleep
+            from ..fluid import fluid_velocity
+            u = fluid_velocity(F[:, c.Y] - self.y_surface, fl)
+            asleep = mobile & (np.abs(u) <= e.sleep_velocity)
+            S[asleep, c.ASLEEP] = 1
+            F[asleep, c.INVM] = 0.0
         _predict_all(F, S, P, IP, self.EVT, self.EVK, self.EVP, self.EVC, self.heap,
                      self.hpos, self.head, 0.0)
 

@@ -77,16 +77,18 @@ def blowup_limit(scene: Scene, bed: Bed, velocities: np.ndarray | None = None) -
 
 
 def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
-        velocities: np.ndarray | None = None) -> tuple[pd.DataFrame, dict]:
+        velocities: np.ndarray | None = None,
+        surface: float | None = None) -> tuple[pd.DataFrame, dict]:
     """Run `scene` from `bed` in folder `out`; see the module docstring.
 
-    velocities: optional initial (v_x, v_y) of every grain in sqrt(g d)
-    (tests).  Returns the time series and the summary entries.
+    velocities: optional initial (v_x, v_y) of every grain in sqrt(g d);
+    surface: optional bed surface y_s in d instead of the bed's measured one
+    (both for tests).  Returns the time series and the summary entries.
     """
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    deck = build_deck(scene, bed, velocities)
+    deck = build_deck(scene, bed, velocities, surface)
     preflight(scene, bed, deck, out)
     for name, text in deck.files.items():
         (out / name).write_text(text)
