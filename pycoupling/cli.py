@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     sweep.add_argument("--out", help="sweep output folder")
     sweep.add_argument("--scheduler", help="address of an existing dask scheduler")
     sweep.add_argument("--workers", type=int, help="local dask workers (default: cores)")
+    sweep.add_argument("--retry-failed", action="store_true",
+                       help="redo failed runs too (default: keep them, listed in the report)")
     sweep.set_defaults(func=_sweep)
     args = parser.parse_args(argv)
     try:

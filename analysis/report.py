@@ -1,0 +1,365 @@
+"""The report of a sweep: OUT/report.md with tables (CSV) and figures (PNG).
+
+Order of ``write_report``:
+1. collect the plan's runs and their states (done, failed, missing);
+2. saturation analysis of each finished run's Q(t) (analysis.saturation)
+   -> saturation.csv;
+3. flux-law fits per engine and profile on the saturated runs
+   (analysis.fits) -> fluxlaws.csv, compared with the original study's
+   alpha (2 logarithmic, 3 parabolic), Bagnold's u*^3 and Ho et al.'s
+   u*^2 - u_t^2;
+4. cross-code pairs (same physics and bed, both engines finished)
+   -> crosscode.csv, with the ratio Q_s(edmd)/Q_s(LIGGGHTS), the difference
+   and their error bars;
+5. figures (analysis.charts), then report.md, written atomically last.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pycoupling.results import read_json, write_atomic
+
+from .charts import cross_code_chart, flux_law_chart, timeseries_chart
+from .fits import FORM_TEXT, FORMS, fit_flux_law
+from .saturation import detect_saturation
+
+REFERENCE_ALPHA = {"log": 2.0, "parabolic": 3.0}
+AGREEMENT_Z = 2.0  # the codes agree at a u* when |Q_e - Q_l| < 2 sigma of the difference
+
+
+def _sha(path: Path) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    except OSError:
+        return ""
+
+
+def collect(out: Path, runs=None) -> pd.DataFrame:
+    """One row per planned run: folder, engine, profile (label), fluid
+    profile, u_star, hash, pair_key, state, reason, bed_sha."""
+    from pycoupling.sweep import run_state
+
+    out = Path(out)
+    if runs is None:
+        plan = pd.read_csv(out / "plan.csv")
+        names = list(plan["folder"])
+    else:
+        names = [r.folder_name for r in runs]
+    rows = []
+    for name in names:
+        folder = out / "runs" / name
+        try:
+            params = read_json(folder / "params.json")
+        except (OSError, ValueError):
+            continue
+        state = run_state(folder)
+        reason = ""
+        wall = math.nan
+        if state != "missing":
+            summary = read_json(folder / "summary.json")
+            reason = str(summary.get("reason") or "")
+            wall = summary.get("wall_time_s") or math.nan
+        rows.append({"folder": name, "engine": params["engine"], "profile": params["profile"],
+                     "fluid_profile": params["scene"]["fluid"]["profile"],
+                     "u_star": float(params["u_star"]), "hash": params["hash"],
+                     "pair_key": params["pair_key"], "state": state, "reason": reason,
+                     "wall_time_s": wall, "bed_sha": _sha(folder / "bed.csv"),
+                     "duration": params["scene"]["run"]["duration"]})
+    return pd.DataFrame(rows, columns=["folder", "engine", "profile", "fluid_profile",
+                                       "u_star", "hash", "pair_key", "state", "reason",
+                                       "wall_time_s", "bed_sha", "duration"])
+
+
+def saturation_table(out: Path, table: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for _, r in table.iterrows():
+        row = r.to_dict()
+        if r["state"] == "done":
+            try:
+                ts = pd.read_csv(Path(out) / "runs" / r["folder"] / "timeseries.csv")
+                row.update(detect_saturation(ts["t"].to_numpy(), ts["flux"].to_numpy()).as_row())
+            except Exception as exc:  # a broken series must not stop the report
+                row.update({"saturated": False, "reasons": f"analysis failed: {exc}"})
+        rows.append(row)
+    frame = pd.DataFrame(rows)
+    for col in ("Q_s", "Q_s_err", "t_sat", "saturated", "extra_time", "reasons", "n_eff",
+                "tau_int"):
+        if col not in frame.columns:
+            frame[col] = np.nan
+    frame["saturated"] = frame["saturated"].fillna(False).astype(bool)
+    return frame
+
+
+def flux_laws(sat: pd.DataFrame) -> pd.DataFrame:
+    """All forms for each (engine, profile), on saturated runs only."""
+    rows = []
+    for (engine, profile), g in sat[sat["state"] == "done"].groupby(["engine", "profile"]):
+        use = g[g["saturated"]]
+        fluid_profile = g["fluid_profile"].iloc[0]
+        for form in FORMS:
+            fit = fit_flux_law(use["u_star"], use["Q_s"], use["Q_s_err"], form)
+            row = {"engine": engine, "profile": profile, "fluid_profile": fluid_profile,
+                   "n_done": len(g), "n_saturated": len(use), **fit.as_row()}
+            ref = REFERENCE_ALPHA.get(fluid_profile)
+            if form == "power" and ref is not None and fit.ok:
+                row["alpha_ref"] = ref
+                row["alpha_z"] = (fit["alpha"] - ref) / fit.error("alpha") \
+                    if fit.error("alpha") > 0 else math.nan
+                lo, hi = fit.interval("alpha")
+                row["alpha_ref_in_ci"] = bool(lo <= ref <= hi)
+                row["u_t_alpha_correlation"] = fit.correlation("u_t", "alpha")
+            rows.append(row)
+    frame = pd.DataFrame(rows)
+    if len(frame):
+        best = frame.groupby(["engine", "profile"])["aic"].transform("min")
+        frame["delta_aic"] = frame["aic"] - best
+    return frame
+
+
+def cross_code(sat: pd.DataFrame) -> pd.DataFrame:
+    """Pairs of edmd and LIGGGHTS runs with equal pair_key, both finished."""
+    rows = []
+    done = sat[sat["state"] == "done"]
+    for key, g in done.groupby("pair_key"):
+        e = g[g["engine"] == "edmd"]
+        lg = g[g["engine"] == "liggghts"]
+        if len(e) != 1 or len(lg) != 1:
+            continue
+        e, lg = e.iloc[0], lg.iloc[0]
+        qe, se, ql, sl = e["Q_s"], e["Q_s_err"], lg["Q_s"], lg["Q_s_err"]
+        diff, diff_err = qe - ql, math.hypot(se, sl)
+        if ql != 0 and qe != 0:
+            ratio = qe / ql
+            ratio_err = abs(ratio) * math.hypot(se / qe, sl / ql)
+        else:
+            ratio, ratio_err = math.nan, math.nan
+        if not math.isfinite(diff_err):
+            agree = None  # an error bar is missing: undecided
+        elif diff_err > 0:
+            agree = bool(abs(diff) <= AGREEMENT_Z * diff_err)
+        else:
+            agree = bool(diff == 0)
+        rows.append({"profile": e["profile"], "u_star": e["u_star"], "pair_key": key,
+                     "Q_edmd": qe, "Q_edmd_err": se, "Q_liggghts": ql, "Q_liggghts_err": sl,
+                     "ratio": ratio, "ratio_err": ratio_err, "difference": diff,
+                     "difference_err": diff_err, "agree": agree,
+                     "both_saturated": bool(e["saturated"] and lg["saturated"]),
+                     "same_bed": bool(e["bed_sha"] and e["bed_sha"] == lg["bed_sha"]),
+                     "same_duration": bool(e["duration"] == lg["duration"])})
+    frame = pd.DataFrame(rows, columns=["profile", "u_star", "pair_key", "Q_edmd", "Q_edmd_err",
+                                        "Q_liggghts", "Q_liggghts_err", "ratio", "ratio_err",
+                                        "difference", "difference_err", "agree",
+                                        "both_saturated", "same_bed", "same_duration"])
+    return frame.sort_values(["profile", "u_star"]).reset_index(drop=True)
+
+
+def _fmt(v, digits=3) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, (float, np.floating)):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _md_table(frame: pd.DataFrame, columns: list[str], headers: list[str] | None = None) -> str:
+    if not len(frame):
+        return "(none)\n"
+    headers = headers or columns
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    for _, r in frame.iterrows():
+        lines.append("| " + " | ".join(_fmt(r.get(c)) for c in columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _value_ci(row, name) -> str:
+    v = row.get(name)
+    if v is None or not isinstance(v, float) or not math.isfinite(v):
+        return "-"
+    lo, hi = row.get(f"{name}_lo"), row.get(f"{name}_hi")
+    if lo is None or not math.isfinite(lo):
+        return f"{v:.3g} (fixed)"
+    return f"{v:.3g} [{lo:.3g}, {hi:.3g}]"
+
+
+def _cross_code_text(pairs: pd.DataFrame, sat: pd.DataFrame, scene: dict | None) -> str:
+    if not len(pairs):
+        return ("No cross-code pair has both runs finished: nothing to compare yet.\n")
+    lines = []
+    for profile, p in pairs.groupby("profile"):
+        agree = p[p["agree"] == True]["u_star"].tolist()  # noqa: E712 - None is undecided
+        differ = p[p["agree"] == False]  # noqa: E712
+        undecided = p[p["agree"].isna()]["u_star"].tolist()
+        text = f"- **{profile}**: the engines agree within {AGREEMENT_Z:g} sigma at u* = " \
+               f"{', '.join(f'{u:g}' for u in agree) or 'none'}"
+        if len(differ):
+            parts = []
+            for _, r in differ.iterrows():
+                rel = f"ratio {r['ratio']:.3g} +- {r['ratio_err']:.2g}" \
+                    if math.isfinite(r["ratio"]) else \
+                    f"difference {r['difference']:.3g} +- {r['difference_err']:.2g}"
+                parts.append(f"{r['u_star']:g} ({rel})")
+            text += "; they differ at u* = " + ", ".join(parts)
+        if undecided:
+            text += "; undecided (a run without an error bar) at u* = " + \
+                ", ".join(f"{u:g}" for u in undecided)
+        text += "."
+        if not p["same_bed"].all():
+            text += " Warning: some pairs did not start from identical bed files."
+        if not p["both_saturated"].all():
+            text += " Some pairs contain a run that has not saturated (see the saturation table)."
+        lines.append(text)
+    s = scene or {}
+    lig, grains, edmd = s.get("liggghts", {}), s.get("grains", {}), s.get("edmd", {})
+    lines.append("")
+    lines.append(
+        "Where they differ, these model differences are the candidate causes (the "
+        "sweep measures the ratios; it does not by itself single out a cause):\n"
+        f"- *Softness*: LIGGGHTS contacts last t_contact = {lig.get('t_contact', '?')} t0 "
+        f"({lig.get('contact_model', '?')} contacts), the event-driven collisions are "
+        "instantaneous. In the bed, enduring multi-grain contacts of soft spheres transmit "
+        "forces that a sequence of binary hard collisions only approximates (the TC model, "
+        f"t_c = {edmd.get('tc', '?')} t0, makes quick repeat collisions elastic); expect the "
+        "largest differences near threshold, where transport depends on grains resting "
+        "in and being dislodged from the bed.\n"
+        f"- *Rotation*: both solve sphere dynamics only if grains.mass_model = 'sphere' "
+        f"(here '{grains.get('mass_model', '?')}'): m ~ d^3, I = 2/5 m a^2. With 'disk' the "
+        "event-driven grains have other masses and inertia, and a ratio away from 1 is expected.\n"
+        f"- *Friction*: the event-driven rule is Walton's (Coulomb friction mu = "
+        f"{grains.get('friction', '?')}, tangential restitution up to beta0 = "
+        f"{grains.get('beta0', '?')}), LIGGGHTS uses a tangential spring capped by "
+        "Coulomb's mu; sliding contacts agree, sticking ones return different spin, which "
+        "changes the launch of saltating grains.\n"
+        f"- *Restitution*: e = {grains.get('restitution', '?')} is exact for each hard "
+        "collision; in LIGGGHTS it is set through the damping of a binary contact and is not "
+        "the same for grains in lasting contact.\n")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(out: str | Path, runs=None, spec=None, command: str | None = None) -> Path:
+    """Write OUT/report.md and its tables and figures; returns the report's path."""
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    table = collect(out, runs)
+    sat = saturation_table(out, table)
+    write_atomic(out / "saturation.csv", sat.to_csv(index=False, float_format="%.6g"))
+    laws = flux_laws(sat)
+    write_atomic(out / "fluxlaws.csv", laws.to_csv(index=False, float_format="%.6g"))
+    pairs = cross_code(sat)
+    write_atomic(out / "crosscode.csv", pairs.to_csv(index=False, float_format="%.6g"))
+
+    figures = []
+    done = sat[sat["state"] == "done"]
+    for profile, g in done.groupby("profile"):
+        fits = {}
+        for engine in g["engine"].unique():
+            sel = g[(g["engine"] == engine) & g["saturated"]]
+            fits[engine] = fit_flux_law(sel["u_star"], sel["Q_s"], sel["Q_s_err"], "power")
+        figures.append(("Q_s against u*, " + profile,
+                        flux_law_chart(g, fits, fig_dir / f"flux_{profile}.png",
+                                       f"saturated flux, {profile}")))
+        examples = []
+        for engine, ge in g.groupby("engine"):
+            ge = ge.sort_values("u_star")
+            for idx in sorted({0, len(ge) // 2, len(ge) - 1}):
+                r = ge.iloc[idx]
+                ts = pd.read_csv(out / "runs" / r["folder"] / "timeseries.csv")
+                examples.append((f"{engine} u*={r['u_star']:g}", ts, r["t_sat"], r["Q_s"],
+                                 bool(r["saturated"])))
+        figures.append((f"Q(t) examples, {profile}",
+                        timeseries_chart(examples, fig_dir / f"timeseries_{profile}.png",
+                                         f"Q(t), {profile}")))
+    if len(pairs):
+        figures.append(("Cross-code ratio", cross_code_chart(pairs, fig_dir / "crosscode.png")))
+
+    name = spec.name if spec is not None else out.name
+    counts = table["state"].value_counts().to_dict()
+    scene0 = None
+    if runs:  # the LIGGGHTS settings are those of a LIGGGHTS run
+        scene0 = next((r.scene for r in runs if r.engine == "liggghts"), runs[0].scene).to_dict()
+    lines = [f"# Sweep {name}", "",
+             f"Written {time.strftime('%Y-%m-%d %H:%M:%S')}. Units: u* in sqrt(g d), Q in "
+             "mean-grain masses per t0 per d of width, t in t0 (MODEL.md).", "",
+             "## Commands", "", "```"]
+    lines.append(command or f"python -m pycoupling.cli sweep <sweep file> --out {out}")
+    lines += ["```", "",
+              "Running the same command again skips finished runs, redoes missing or "
+              "broken ones (add `--retry-failed` to redo failed ones too) and rewrites "
+              "this report. The sweep file used is copied to `sweep.toml`, the plan of runs "
+              "to `plan.csv`.", "",
+              "## Runs", "",
+              f"{len(table)} planned: {counts.get('done', 0)} finished, "
+              f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing.", ""]
+    failed = table[table["state"] == "failed"]
+    if len(failed):
+        lines += ["Failed runs (reason; the run folder holds summary.json with the traceback, "
+                  "sweep.log and the engine's own log):", ""]
+        for _, r in failed.iterrows():
+            lines.append(f"- `runs/{r['folder']}`: {r['reason'].splitlines()[0][:300] if r['reason'] else '?'}")
+        lines.append("")
+    lines += ["## Saturation", "",
+              "End of the transient t_sat (start that maximises the independent samples, "
+              "Chodera 2016, moved later while a fitted exponential transient exceeds the "
+              "error bar), Q_s over [t_sat, end] with its error sqrt(s^2 g / n) (g from the "
+              "integrated autocorrelation time, Sokal's window), n_eff = n / g. A run is not "
+              "saturated when n_eff < 20, when its plateau drifts (halves differ by > 3 "
+              "sigma) or when a fitted transient outlasts 3/4 of the run; `extra_time` is "
+              "then how much longer it should run (table: `saturation.csv`).", ""]
+    lines.append(_md_table(sat[sat["state"] == "done"].sort_values(["profile", "engine", "u_star"]),
+                           ["engine", "profile", "u_star", "Q_s", "Q_s_err", "t_sat", "tau_int",
+                            "n_eff", "saturated", "extra_time", "reasons"],
+                           ["engine", "profile", "u*", "Q_s", "err", "t_sat", "tau_int", "n_eff",
+                            "saturated", "extra time", "why not"]))
+    lines += ["## Flux laws", "",
+              "Weighted least squares on the saturated runs of each engine and profile; "
+              "95 % confidence intervals in brackets (Wald, widened by the reduced chi^2 "
+              "when above 1). The original study reports alpha = 2 (logarithmic) and "
+              "alpha = 3 (parabolic). Table: `fluxlaws.csv`; delta AIC compares forms "
+              "(0 = best).", ""]
+    if len(laws):
+        power = laws[laws["form"] == "power"]
+        lines += ["### Free exponent: Q_s = A (u* - u_t)^alpha", "",
+                  "| engine | profile | points | u_t | alpha | study's alpha | in CI | "
+                  "corr(u_t, alpha) | chi2/dof |", "|---|---|---|---|---|---|---|---|---|"]
+        for _, r in power.iterrows():
+            lines.append(f"| {r['engine']} | {r['profile']} | {r['n_points']} | "
+                         f"{_value_ci(r, 'u_t')} | {_value_ci(r, 'alpha')} | "
+                         f"{_fmt(r.get('alpha_ref'))} | {_fmt(r.get('alpha_ref_in_ci'))} | "
+                         f"{_fmt(r.get('u_t_alpha_correlation'))} | {_fmt(r['reduced_chi2'])} |"
+                         + ("" if r["ok"] else f" {r['message']}"))
+        lines += ["", "### All forms", "",
+                  "| engine | profile | law | A | u_t | chi2/dof | delta AIC |",
+                  "|---|---|---|---|---|---|---|"]
+        for _, r in laws.iterrows():
+            lines.append(f"| {r['engine']} | {r['profile']} | {FORM_TEXT[r['form']]} | "
+                         f"{_value_ci(r, 'A')} | {_value_ci(r, 'u_t')} | "
+                         f"{_fmt(r['reduced_chi2'])} | {_fmt(r.get('delta_aic'))} |")
+        lines.append("")
+    else:
+        lines += ["(no finished runs to fit)", ""]
+    lines += ["## Cross-code validation", "",
+              "Pairs of runs with the same grains, box, bottom, bed and fluid tables, hence "
+              "the same initial bed (checked: `same bed` compares the bed files' hashes). "
+              f"They agree at a u* when |Q_edmd - Q_LIGGGHTS| < {AGREEMENT_Z:g} sigma of the "
+              "difference. Table: `crosscode.csv`.", ""]
+    lines.append(_md_table(pairs, ["profile", "u_star", "Q_edmd", "Q_edmd_err", "Q_liggghts",
+                                   "Q_liggghts_err", "ratio", "ratio_err", "agree", "same_bed",
+                                   "both_saturated"],
+                           ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
+                            "err", "agree", "same bed", "both saturated"]))
+    lines.append(_cross_code_text(pairs, sat, scene0))
+    lines += ["## Figures", ""]
+    for caption, path in figures:
+        lines.append(f"![{caption}]({path.relative_to(out)})")
+        lines.append("")
+    report = out / "report.md"
+    write_atomic(report, "\n".join(lines) + "\n")
+    return report
