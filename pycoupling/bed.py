@@ -382,7 +382,7 @@ def write_bed(bed: Bed, path: str | Path) -> Path:
     with open(tmp, "w") as f:
         f.write(f"# width={bed.width!r}\n{BED_HEADER}\n")
         for x, y, d, fx in zip(bed.x, bed.y, bed.diameter, bed.fixed):
-            f.write(f"{x!r},{y!r},{d!r},{int(fx)}\n")
+            f.write(f"{float(x)!r},{float(y)!r},{float(d)!r},{int(fx)}\n")
     os.replace(tmp, path)
     return path
 
