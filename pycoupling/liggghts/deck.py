@@ -156,12 +156,13 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             dumps += _template("dump_vtk.in").substitute(snapshot_steps=snapshot_steps,
                                                          vtk_pattern=VTK_PATTERN)
     contact_block = _template(f"contact_{contact.model}.in").substitute(
-        youngs_modulus=_num(contact.youngs_modulus), poisson_ratio=_num(contact.poisson_ratio),
+        youngs_modulus=f"{contact.youngs_modulus:.10g}",  # 10 digits: above the ODE solver's noise
+        poisson_ratio=_num(contact.poisson_ratio),
         restitution=_num(contact.restitution_input), friction=_num(contact.friction),
         characteristic_velocity=_num(contact.characteristic_velocity_m_s))
     thermo_steps = output_steps
     deck = _template("slab.in").substitute(
-        scene_name=scene.name, scene_digest=scene.digest(), d=_num(d), density=_num(units.density),
+        scene_name=scene.name, d=_num(d), density=_num(units.density),
         t0=_num(units.time_s), v0=_num(units.velocity_m_s), m0=_num(units.mass_kg),
         data_file=DATA_FILE, skin=_num(scene.liggghts.skin * d), contact_model=contact.model,
         contact_block=contact_block.rstrip("\n"), dt=_num(dt), gravity_block=gravity.rstrip("\n"),
