@@ -255,8 +255,11 @@ class Edmd:
     pycoupling.edmd.core.drag_and_sleep): a grain whose speed stayed below
     sleep_velocity for sleep_time t0 while touching static grains.
     temperature: initial kinetic temperature of a gas (k T / m, in g d).
-    collapse_interval: inelastic collapse is declared when a grain has 32
-    collisions in a row, each less than collapse_interval t0 after the last.
+    collapse_interval: inelastic collapse is declared at a dissipative
+    collision less than collapse_interval t0 after the grain's previous one
+    (below about 1e-7 t0 the gaps of a bounce, v^2 / 2g, approach the
+    round-off of positions of order 100 d; with the TC model on and
+    tc > collapse_interval such collisions are elastic and never flagged).
     """
     tc: float = 1e-4
     dt_drag: float = 0.01
@@ -264,7 +267,7 @@ class Edmd:
     sleep_velocity: float = 0.02
     sleep_time: float = 0.1
     temperature: float = 1.0
-    collapse_interval: float = 1e-10
+    collapse_interval: float = 1e-7
 
     def validate(self) -> None:
         _non_negative("edmd.tc", self.tc)

@@ -36,8 +36,8 @@ from .queue import heap_update
 X, Y, VX, VY, W, T, A, INVM, M, TLAST, SLOW, TSTATIC = range(12)
 NF = 12
 # int columns
-FIXED, ASLEEP, COUNT, CX, CY, NEXT, PREV, SHORT = range(8)
-NS = 8
+FIXED, ASLEEP, COUNT, CX, CY, NEXT, PREV = range(7)
+NS = 7
 # event kinds
 EV_NONE, EV_COLL, EV_CELL, EV_LID = 0, 1, 2, 3
 # float parameters
@@ -361,41 +361,35 @@ def process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, AC
     static_j = is_static(S, j)
     r, mu, beta0 = P[P_R], P[P_MU], P[P_BETA0]
     tc = P[P_TC]
-    if tc > 0.0 and (now - F[i, TLAST] < tc or (not static_j and now - F[j, TLAST] < tc)):
+    dti = now - F[i, TLAST]
+    dtj = INF if static_j else now - F[j, TLAST]
+    if tc > 0.0 and (dti < tc or dtj < tc):
         # TC model (Luding & McNamara 1998): elastic and smooth
         r, mu, beta0 = 1.0, 0.0, -1.0
         CNT[C_TC] += 1
+    # inelastic collapse: a dissipative collision within collapse_interval of the
+    # grain's previous one; the bounce gaps (v^2/2g) there near round-off already
+    bad = r < 1.0 and (dti < P[P_COLLAPSE] or dtj < P[P_COLLAPSE])
     inv_mj = 0.0 if static_j else F[j, INVM]
     vxi, vyi, wi, vxj, vyj, wj, Pn, beta = collide(
         F[i, VX], F[i, VY], F[i, W], F[i, A], F[i, INVM],
         F[j, VX], F[j, VY], F[j, W], F[j, A], inv_mj, nx, ny, P[P_Q], r, mu, beta0)
     F[i, VX], F[i, VY], F[i, W] = vxi, vyi, wi
     ACC[ACC_VIRIAL] += dist * Pn
-    # inelastic collapse: many collisions in a row, each within collapse_interval
-    if now - F[i, TLAST] < P[P_COLLAPSE]:
-        S[i, SHORT] += 1
-    else:
-        S[i, SHORT] = 0
     F[i, TLAST] = now
     S[i, COUNT] += 1
     vs = P[P_VSLEEP]
     if vxi * vxi + vyi * vyi > vs * vs:
         F[i, SLOW] = now
-    bad = S[i, SHORT] >= 32
     if static_j:
         F[i, TSTATIC] = now
         CNT[C_STATIC] += 1
     else:
         F[j, VX], F[j, VY], F[j, W] = vxj, vyj, wj
-        if now - F[j, TLAST] < P[P_COLLAPSE]:
-            S[j, SHORT] += 1
-        else:
-            S[j, SHORT] = 0
         F[j, TLAST] = now
         S[j, COUNT] += 1
         if vxj * vxj + vyj * vyj > vs * vs:
             F[j, SLOW] = now
-        bad = bad or S[j, SHORT] >= 32
         CNT[C_PAIR] += 1
     if IP[IP_LOG]:
         log_event(LOG, CNT, now, i, j, EV_COLL)

@@ -43,10 +43,14 @@ class Simulation:
 
     log_events: keep the first log_events collision events (time, i, j,
     kind) in ``event_log`` (tests compare them with the naive reference).
+    velocities: (vx, vy) to start from; without them a gas gets a Maxwell
+    distribution and a bed starts at rest, its contacts opened by BED_LIFT.
+    y_surface: the bed surface height, instead of measuring it from the bed.
     """
 
     def __init__(self, scene: Scene, bed: Bed, log_events: int = 0,
-                 velocities: tuple[np.ndarray, np.ndarray] | None = None):
+                 velocities: tuple[np.ndarray, np.ndarray] | None = None,
+                 y_surface: float | None = None):
         self.scene = scene
         n = bed.n
         g = scene.grains
@@ -55,10 +59,11 @@ class Simulation:
         a = 0.5 * bed.diameter
         mass = bed.diameter ** g.mass_exponent
         F[:, c.X] = np.mod(bed.x, bed.width)
-        if scene.is_gas:
-            F[:, c.Y] = bed.y
-        else:
+        at_rest = velocities is None and not scene.is_gas
+        if at_rest:
             F[:, c.Y] = bed.y.min() + (bed.y - bed.y.min()) * (1.0 + BED_LIFT)
+        else:
+            F[:, c.Y] = bed.y
         F[:, c.A] = a
         F[:, c.M] = mass
         F[:, c.INVM] = np.where(bed.fixed, 0.0, 1.0 / mass)
@@ -75,7 +80,9 @@ class Simulation:
         self.F, self.S = F, S
         self.mobile = mobile
         self.width = bed.width
-        self.y_surface = 0.0 if scene.is_gas else bed_surface_height(bed.y, bed.diameter, bed.width)
+        if y_surface is None:
+            y_surface = 0.0 if scene.is_gas else bed_surface_height(bed.y, bed.diameter, bed.width)
+        self.y_surface = y_surface
 
         L = bed.width
         cell = 2.0 * float(a.max()) * (1.0 + 1e-9)
@@ -149,7 +156,7 @@ class Simulation:
         self.ACC = np.zeros(1)
         self.LOG = np.zeros((max(log_events, 1), 4))
         self.time = 0.0
-        if e.sleep and velocities is None and not scene.is_gas:
+        if e.sleep and at_rest:
             # the deposited bed is at rest, each grain held by two others: the grains
             # that the fluid cannot push start asleep
             from ..fluid import fluid_velocity
@@ -183,9 +190,10 @@ class Simulation:
         t = float(self.EVT[i]) if math.isfinite(self.EVT[i]) else self.time
         if status == c.ST_COLLAPSE:
             raise InelasticCollapseError(
-                f"inelastic collapse at t = {t:.6g} t0: grains {i} and {j} collided 32 times in "
-                f"a row less than edmd.collapse_interval = {self.scene.edmd.collapse_interval:g} t0 "
-                f"apart; switch on the TC model (edmd.tc > 0, e.g. 1e-4)")
+                f"inelastic collapse at t = {t:.6g} t0: grains {i} and {j} collided inelastically "
+                f"less than edmd.collapse_interval = {self.scene.edmd.collapse_interval:g} t0 "
+                f"after a previous collision; switch on the TC model (edmd.tc > "
+                f"collapse_interval, e.g. 1e-4)")
         raise OverlapError(f"grains {i} and {j} overlap at t = {t:.6g} t0 "
                            "(a numerical failure of the event-driven engine)")
 

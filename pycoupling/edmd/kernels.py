@@ -158,8 +158,13 @@ def static_pair_time(rx, ry, vx, vy, g, sigma, horizon):
             continue
         fa = _f(a, rx, ry, vx, vy, g, s2)
         fb = _f(b, rx, ry, vx, vy, g, s2)
-        if fa > 0.0 and fb <= 0.0:
-            return _root_f(a, b, rx, ry, vx, vy, g, s2)
+        if fb < fa:  # f decreasing: the grains approach
+            if fa <= 0.0:
+                # touching (within round-off) and turning towards each other without
+                # having separated: a contact now, not a pass through
+                return a
+            if fb <= 0.0:
+                return _root_f(a, b, rx, ry, vx, vy, g, s2)
     return INF
 
 
