@@ -14,17 +14,25 @@ Order of the computation (``detect_saturation``):
 2. Q_s and its error: mean of the plateau and sqrt(s^2 g / n), g by Sokal's
    window (analysis.stats).
 3. Verdict.  A run is *not saturated* when
-   (a) its plateau holds fewer than ``n_eff_min`` independent samples (the
-       error bar itself is then unreliable), or
-   (b) the plateau still drifts: the means of its two halves differ by more
+   (a) a transient fitted over the whole run, Q(t) = Q_inf + B exp(-t/T),
+       changes Q significantly (4 standard errors, g-corrected) and reaches
+       the plateau's error bar only after the last allowed cut (step 1);
+       otherwise the cut moves to where the fitted transient falls below
+       that error bar, if that is later than Chodera's;
+   (b) its plateau holds fewer than ``n_eff_min`` independent samples (the
+       error bar itself is then unreliable); or
+   (c) the plateau still drifts: the means of its two halves differ by more
        than ``drift_z`` times their combined error.
-4. How much longer: for (a) alone, the time to reach n_eff_min independent
-   samples at the measured correlation time.  For (b), the transient is
-   fitted by Q(t) = Q_inf + B exp(-t/T) over the whole run; the transient
-   counts as over when |B| exp(-t/T) falls below the error bar that
-   n_eff_min samples would give (s / sqrt(n_eff_min)), and the run needs
-   that time plus the plateau of (a).  If the fit fails the advice is to
-   double the run, marked as a rough estimate.
+4. How much longer (``extra_time``): for (a), the run length at which the
+   fitted transient ends within the allowed cut and leaves n_eff_min
+   independent samples, the error bar shrinking as the run grows (a fixed
+   point), plus 50 %; for (b), 1.5 times the time to reach n_eff_min
+   samples at the measured correlation time, and at least half the run
+   again, since g from a short plateau is biased low; for (c) alone, the run
+   length again (marked ``extra_time_rough``).  At most 20 run lengths.
+   Known limit: a series only ~10 correlation times long underestimates its
+   correlation time and passes criterion (b) now and then (tests: about a
+   third of 5-independent-sample series pass).
 
 Times are in the units of t (t0 for the engines' series).
 """
@@ -128,6 +136,7 @@ class Relaxation:
         return self.t_start + self.time * math.log(abs(self.amplitude) / tolerance)
 
 
+MAX_EXTRA = 20.0  # extra times are capped at 20 run lengths (and marked rough)
 RELAXATION_Z = 4.0  # a fitted transient counts when its change exceeds 4 standard errors
 
 
@@ -180,7 +189,7 @@ def _duration_for(fit: Relaxation, q: np.ndarray, t: np.ndarray, dt: float, dura
     """The run length D at which the fitted transient ends within max_cut D and
     leaves a plateau of n_eff_min independent samples, the transient's end
     being where it falls to the plateau's error bar sd sqrt(g dt / L_plateau),
-    itself shrinking as D grows: iterated to a fixed point, plus 10 %."""
+    itself shrinking as D grows: iterated to a fixed point, plus 50 %."""
     tail = q[int(max_cut * len(q)):]
     g = correlated_mean(tail).g
     sd = fit.residual_sd
@@ -193,7 +202,7 @@ def _duration_for(fit: Relaxation, q: np.ndarray, t: np.ndarray, dt: float, dura
         if abs(D_new - D) < 1e-3 * D:
             break
         D = D_new
-    return 1.1 * D_new
+    return 1.5 * D_new  # the fitted time is uncertain: err on the long side
 
 
 def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
@@ -245,7 +254,9 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
     if est.n_eff < n_eff_min:
         reasons.append(f"plateau has {est.n_eff:.1f} independent samples "
                        f"(fewer than {n_eff_min:g})")
-        extra = max(extra, (n_eff_min - est.n_eff) * est.g * dt)
+        # g from a short plateau is biased low, so the marginal time is too:
+        # ask for 1.5 times it, and at least half the run again.
+        extra = max(extra, 1.5 * (n_eff_min - est.n_eff) * est.g * dt, 0.5 * duration)
     half = len(plateau) // 2
     first, second = plateau[:half], plateau[half:]
     # Both halves share the plateau's correlation time; each half's own g
@@ -257,6 +268,8 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
         reasons.append(f"plateau drifts by {drift:.3g} +- {drift_err:.2g} between its halves")
         if extra == 0.0:  # no fitted transient to go by: a rule of thumb
             extra, rough = duration, True
+    if extra > MAX_EXTRA * duration:  # an extrapolation that far means little
+        extra, rough = MAX_EXTRA * duration, True
     saturated = not reasons
     return Saturation(t_sat=float(t[i]), index=i, mean=est.mean, error=est.error, g=est.g,
                       tau_int=0.5 * est.g * dt, n_eff=est.n_eff, duration=duration,
