@@ -21,7 +21,7 @@ from ..scene import load_scene
 
 SCENE = "saltation-log"
 QUICK = {"box.width": 40, "bed.n_grains": 300, "run.duration": 20.0}
-FULL = {"run.duration": 50.0}  # 1100 grains, 1e5 steps: about a minute on one rank
+FULL = {"run.duration": 150.0}  # 1100 grains, 3e5 steps: about a minute on one rank
 
 
 def _one(overrides: dict, ranks: int, folder: Path) -> dict:

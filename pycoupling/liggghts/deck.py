@@ -118,6 +118,8 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
 
     velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d) (tests);
     surface: y_s in d, by default bed_surface_height of the bed.
+    Grains are always spheres (m ~ d^3, q = 2/5): compare with event-driven
+    runs of grains.mass_model = 'sphere'.
     Order: refuse what LIGGGHTS cannot run, convert units, calibrate the
     contact, count steps, then fill the templates.
     """
@@ -181,7 +183,11 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             else "N/m (Hooke k_n)",
             "restitution_input": contact.restitution_input, "contact_model": contact.model,
             "contact_velocity_m_s": contact.characteristic_velocity_m_s,
-            "bed_surface": surface, "si_units": units.as_dict()}
+            "bed_surface": surface, "si_units": units.as_dict(),
+            "mass_model_used": "sphere (m ~ d^3, q = 2/5) whatever grains.mass_model says",
+            "not_mapped": {"grains.beta0": scene.grains.beta0, "edmd": "all ignored",
+                           "note": "LIGGGHTS has no tangential restitution parameter: "
+                                   "tangential spring with Coulomb limit (tangential history)"}}
     return Deck({DECK_FILE: deck, DATA_FILE: data}, steps, dt, output_steps, snapshot_steps,
                 thermo_steps, surface, bed.n, n_mobile, units, contact, meta)
 
