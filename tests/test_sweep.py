@@ -1,0 +1,203 @@
+"""Sweeps: plans and hashes, then tiny sweeps on the real engines end to end,
+killed half-way and resumed, and with a failing run."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pycoupling.sweep import SweepError, load_sweep, plan, run_state, shipped_sweeps
+
+TINY = """
+name = "tiny"
+engines = {engines}
+[set]
+box.width = 10.0
+bed.n_grains = 40
+run.duration = 2.0
+run.output_interval = 0.05
+grains.mass_model = "sphere"
+[profile.log]
+scene = "saltation-log"
+u_star = [0.2, 0.3]
+{extra}
+"""
+
+
+def _engines_missing() -> str:
+    missing = []
+    for mod in ("pycoupling.edmd.engine", "pycoupling.liggghts.engine"):
+        try:
+            __import__(mod)
+        except Exception as exc:  # noqa: BLE001
+            missing.append(f"{mod} does not import ({type(exc).__name__}: {exc})")
+    if shutil.which("liggghts") is None:
+        missing.append("the liggghts binary is not on the PATH")
+    return "; ".join(missing)
+
+
+needs_engines = pytest.mark.skipif(bool(_engines_missing()), reason=_engines_missing() or "ok")
+
+
+def write_sweep(tmp_path, engines=("edmd", "liggghts"), extra="") -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY.format(engines=json.dumps(list(engines)), extra=extra))
+    return path
+
+
+def sweep_cmd(sweep_file, out, *more):
+    return [sys.executable, "-m", "pycoupling.cli", "sweep", str(sweep_file), "--out", str(out),
+            "--workers", "1", *more]
+
+
+def starts(folder: Path) -> int:
+    log = folder / "sweep.log"
+    return log.read_text().count(" start ") if log.exists() else 0
+
+
+# -- plans -----------------------------------------------------------------------
+def test_plan_hashes_names_and_pairs(tmp_path):
+    spec = load_sweep(write_sweep(tmp_path))
+    runs = plan(spec)
+    assert len(runs) == 4
+    names = {r.folder_name for r in runs}
+    assert "edmd-log-u0.2-" + runs[0].hash in names
+    # the hash covers the scene and the engine; the pair key only the physics and bed
+    by_u = {}
+    for r in runs:
+        by_u.setdefault(r.u_star, []).append(r)
+    for pair in by_u.values():
+        assert pair[0].hash != pair[1].hash and pair[0].pair_key == pair[1].pair_key
+    assert by_u[0.2][0].pair_key != by_u[0.3][0].pair_key
+    assert all(r.scene.grains.mass_model == "sphere" and r.scene.box.width == 10.0 for r in runs)
+    # stable: the same file gives the same hashes
+    assert [r.hash for r in plan(load_sweep(write_sweep(tmp_path)))] == [r.hash for r in runs]
+
+
+def test_engine_settings_do_not_break_pairs(tmp_path):
+    extra = '[engine.liggghts]\n"liggghts.t_contact" = 0.02\n'
+    runs = plan(load_sweep(write_sweep(tmp_path, extra=extra)))
+    lig = [r for r in runs if r.engine == "liggghts"]
+    assert all(r.scene.liggghts.t_contact == 0.02 for r in lig)
+    assert len({r.pair_key for r in runs}) == 2
+
+
+def test_bad_sweep_files_name_the_key(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('engines = ["edmd"]\n[profile.log]\nscene = "saltation-log"\nu_star = [0.1, 0.1]\n')
+    with pytest.raises(SweepError, match="repeats"):
+        load_sweep(p)
+    p.write_text('engines = ["edmd"]\n[profile.log]\nscene = "saltation-log"\nu_star = [0.1]\n'
+                 '[set]\n"grains.friction" = -1\n')
+    with pytest.raises(SweepError, match="grains.friction"):
+        plan(load_sweep(p))
+
+
+@pytest.mark.parametrize("name", ["default", "large"])
+def test_shipped_sweeps_plan(name):
+    assert name in shipped_sweeps()
+    spec = load_sweep(name)
+    runs = plan(spec)
+    profiles = {r.scene.fluid.profile for r in runs}
+    assert profiles == {"log", "parabolic"}
+    assert {r.engine for r in runs} == {"edmd", "liggghts"}
+    # every u* on both engines, as cross-code pairs
+    keys = pd.Series([r.pair_key for r in runs]).value_counts()
+    assert (keys == 2).all()
+
+
+# -- tiny sweeps on the real engines -------------------------------------------
+@needs_engines
+@pytest.mark.liggghts
+def test_tiny_sweep_killed_and_resumed(tmp_path):
+    sweep_file = write_sweep(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(sweep_cmd(sweep_file, out), start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 240
+    done = []
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            folders = sorted((out / "runs").glob("*")) if (out / "runs").exists() else []
+            done = [f for f in folders if run_state(f) == "done"]
+            if done:
+                break
+            time.sleep(0.02)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its dask workers, at once
+        proc.wait()
+    assert done, "no run finished before the deadline: " + proc.stdout.read().decode()[-2000:]
+    assert len(done) < 4, "the sweep finished before it could be killed: make its runs longer"
+    assert not (out / "report.md").exists()
+    before = {f.name: ((f / "summary.json").read_bytes(), (f / "summary.json").stat().st_mtime_ns)
+              for f in done}
+
+    result = subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f"{len(before)} already done" in result.stdout
+    folders = sorted((out / "runs").glob("*"))
+    assert len(folders) == 4 and all(run_state(f) == "done" for f in folders)
+    for f in folders:
+        if f.name in before:  # finished before the kill: untouched, run once
+            assert ((f / "summary.json").read_bytes(),
+                    (f / "summary.json").stat().st_mtime_ns) == before[f.name]
+            assert starts(f) == 1
+        else:  # at most the one in progress at the kill was started before
+            assert 1 <= starts(f) <= 2
+    assert sum(starts(f) == 2 for f in folders) <= 1
+    params = json.loads((folders[0] / "params.json").read_text())
+    assert folders[0].name.endswith(params["hash"])
+
+    report = (out / "report.md").read_text()
+    for piece in ("## Saturation", "## Flux laws", "## Cross-code validation", "## Commands",
+                  "figures/flux_log.png", "figures/crosscode.png"):
+        assert piece in report
+    for table in ("saturation.csv", "fluxlaws.csv", "crosscode.csv"):
+        assert (out / table).exists()
+    pairs = pd.read_csv(out / "crosscode.csv")
+    assert len(pairs) == 2 and pairs["same_bed"].all()
+    for png in ("flux_log.png", "timeseries_log.png", "crosscode.png"):
+        assert (out / "figures" / png).stat().st_size > 1000
+
+    # a third call runs nothing and only rewrites the report
+    again = subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, text=True,
+                           timeout=120)
+    assert "4 already done, 0 run now" in again.stdout
+    assert all(starts(f) <= 2 for f in folders)
+
+
+@needs_engines
+@pytest.mark.liggghts
+def test_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
+    # a second profile whose LIGGGHTS binary does not exist: its runs fail in
+    # the real engine's launcher, the others must finish
+    extra = ('[profile.broken]\nscene = "saltation-log"\nu_star = [0.25]\n'
+             'set = { "liggghts.binary" = "/nonexistent/liggghts" }\n')
+    sweep_file = write_sweep(tmp_path, engines=("liggghts",), extra=extra)
+    out = tmp_path / "out"
+    result = subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 1, result.stdout + result.stderr  # 1: some runs failed
+    folders = {f.name.split("-")[1] + f.name.split("-")[2]: f for f in (out / "runs").glob("*")}
+    bad = folders["brokenu0.25"]
+    assert run_state(bad) == "failed"
+    summary = json.loads((bad / "summary.json").read_text())
+    assert summary["reason"] and "failed" in (bad / "sweep.log").read_text()
+    assert run_state(folders["logu0.2"]) == "done" and run_state(folders["logu0.3"]) == "done"
+    report = (out / "report.md").read_text()
+    assert "1 failed" in report and bad.name in report
+
+    # kept on a rerun, redone with --retry-failed
+    subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, timeout=300)
+    assert starts(bad) == 1
+    subprocess.run(sweep_cmd(sweep_file, out, "--retry-failed"), capture_output=True, timeout=300)
+    assert starts(bad) == 2 and run_state(bad) == "failed"
+    assert starts(folders["logu0.2"]) == 1
