@@ -32,11 +32,15 @@ def _floor(width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return x, np.zeros_like(x), np.ones_like(x)
 
 
-@pytest.mark.parametrize("profile,u_star", [("log", 0.3), ("parabolic", 0.05)])
-def test_grain_at_fixed_height_reaches_fluid_velocity(tmp_path, profile, u_star):
+@pytest.mark.parametrize("profile,u_star,law", [("log", 0.3, "linear"),
+                                                ("parabolic", 0.05, "linear"),
+                                                ("log", 0.3, "quadratic"),
+                                                ("parabolic", 0.05, "quadratic")])
+def test_grain_at_fixed_height_reaches_fluid_velocity(tmp_path, profile, u_star, law):
     # gravity off: free grains keep their heights; heights 1.3 d apart never touch.
-    # After 12 tau the linear drag leaves exp(-12) = 6e-6 of the initial lag.
-    scene = _scene(**{"fluid.profile": profile, "fluid.u_star": u_star,
+    # After 12 tau the linear drag leaves exp(-12) = 6e-6 of the initial lag; the
+    # quadratic one leaves u/(1 + 12 u), compared with the exact solution.
+    scene = _scene(**{"fluid.profile": profile, "fluid.u_star": u_star, "fluid.drag_law": law,
                       "box.gravity": 0.0, "run.duration": 12.0,
                       "run.output_interval": 1.0, "run.snapshot_interval": 12.0})
     fx, fy, fd = _floor(10.0)
@@ -53,8 +57,11 @@ def test_grain_at_fixed_height_reaches_fluid_velocity(tmp_path, profile, u_star)
     expected = fluid_velocity(snap.y[mobile] - surface, scene.fluid)
     assert np.all(expected > 0)
     np.testing.assert_allclose(snap.y[mobile], heights, atol=1e-9)
-    # 6e-6 from the finite relaxation time, plus the dump's 15 digits
-    np.testing.assert_allclose(snap.vx[mobile], expected, rtol=2e-5)
+    if law == "linear":  # 6e-6 from the finite relaxation time
+        np.testing.assert_allclose(snap.vx[mobile], expected, rtol=2e-5)
+    else:  # exact w(t) = w0 / (1 + w0 t / tau) from rest; the time step's error is ~1e-5
+        exact = expected - expected / (1.0 + expected * 12.0)
+        np.testing.assert_allclose(snap.vx[mobile], exact, rtol=1e-4)
 
 
 @pytest.mark.parametrize("model,r,speed", [("hertz", 0.8, 1.0), ("hertz", 0.5, 3.0),
@@ -125,10 +132,11 @@ def load_bed(scene):
     return build_bed(scene)
 
 
-def test_broken_deck_is_an_engine_error(tmp_path):
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_broken_deck_is_an_engine_error(tmp_path, ranks):
     (tmp_path / "in.bad").write_text("units si\natom_style granular\nnot_a_command 1 2\n")
     with pytest.raises(EngineError) as info:
-        watch_run(Command(), "in.bad", tmp_path, wall_time_limit=30)
+        watch_run(Command(ranks=ranks), "in.bad", tmp_path, wall_time_limit=30)
     assert "ERROR" in info.value.first_error_line
     assert str(tmp_path) in str(info.value)
 
