@@ -271,7 +271,10 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
             ge = ge.sort_values("u_star")
             for idx in sorted({0, len(ge) // 2, len(ge) - 1}):
                 r = ge.iloc[idx]
-                ts = pd.read_csv(out / "runs" / r["folder"] / "timeseries.csv")
+                try:
+                    ts = pd.read_csv(out / "runs" / r["folder"] / "timeseries.csv")
+                except (OSError, ValueError):
+                    continue
                 examples.append((f"{engine} u*={r['u_star']:g}", ts, r["t_sat"], r["Q_s"],
                                  bool(r["saturated"])))
         figures.append((f"Q(t) examples, {profile}",
