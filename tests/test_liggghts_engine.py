@@ -65,7 +65,8 @@ def test_grain_at_fixed_height_reaches_fluid_velocity(tmp_path, profile, u_star,
 
 
 @pytest.mark.parametrize("model,r,speed", [("hertz", 0.8, 1.0), ("hertz", 0.5, 3.0),
-                                           ("hertz", 0.95, 0.3), ("hooke", 0.8, 1.0)])
+                                           ("hertz", 0.95, 0.3), ("hertz", 1.0, 1.0),
+                                           ("hooke", 0.8, 1.0)])
 def test_binary_collision_restitution(tmp_path, model, r, speed):
     # measured at dt = t_contact/20: 0.806 for 0.8 and 0.508 for 0.5 at 3 sqrt(g d)
     # (dt = t_contact/100 gives 0.8008 and 0.5014: the error is the time step's)
