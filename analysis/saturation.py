@@ -207,9 +207,16 @@ def _duration_for(fit: Relaxation, q: np.ndarray, t: np.ndarray, dt: float, dura
 
 def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
                       drift_z: float = 3.0, n_candidates: int = 60,
-                      max_cut: float = 0.75) -> Saturation:
+                      max_cut: float = 0.75, flux_tolerance: float = 1e-4) -> Saturation:
     """Saturation analysis of the series q(t), equally spaced in t; see the
-    module notes for the order of the steps and the criteria."""
+    module notes for the order of the steps and the criteria.
+
+    flux_tolerance: changes of q smaller than this are irrelevant (a transient
+    or drift below it never makes a run unsaturated; a plateau whose whole
+    range is below it counts as saturated).  The default 1e-4 mean-grain
+    masses per t0 per d is about 1 % of the flux of a single grain moving at
+    0.4 sqrt(g d) in a 40 d box: a bed whose last grains settle is at rest.
+    """
     t = np.asarray(t, float)
     q = np.asarray(q, float)
     if len(t) != len(q):
@@ -233,7 +240,7 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
     last = int(max_cut * n)
     if fit is not None and fit.significant and np.ptp(q[i:]) > 0.0:
         relax = fit.time
-        tolerance = correlated_mean(q[i:]).error
+        tolerance = max(correlated_mean(q[i:]).error, flux_tolerance)
         t_end = fit.end(tolerance)
         if t_end > t[i]:
             j = int(np.searchsorted(t, t_end))
@@ -247,9 +254,10 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
                 i = j
     plateau = q[i:]
     est = correlated_mean(plateau)
-    if np.ptp(plateau) == 0.0:  # e.g. a bed at rest: Q = 0 exactly
-        return Saturation(t_sat=float(t[i]), index=i, mean=est.mean, error=0.0, g=1.0,
-                          tau_int=0.5 * dt, n_eff=float(len(plateau)), duration=duration,
+    if np.ptp(plateau) <= flux_tolerance:  # a bed at rest: Q = 0 or nearly
+        return Saturation(t_sat=float(t[i]), index=i, mean=est.mean,
+                          error=est.error if np.ptp(plateau) > 0 else 0.0, g=est.g,
+                          tau_int=0.5 * est.g * dt, n_eff=est.n_eff, duration=duration,
                           saturated=True)
     if est.n_eff < n_eff_min:
         reasons.append(f"plateau has {est.n_eff:.1f} independent samples "
@@ -264,7 +272,7 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
     var = float(plateau.var(ddof=1))
     drift = float(second.mean() - first.mean())
     drift_err = math.sqrt(var * est.g / max(len(first), 1) + var * est.g / max(len(second), 1))
-    if abs(drift) > drift_z * drift_err:
+    if abs(drift) > drift_z * drift_err and abs(drift) > flux_tolerance:
         reasons.append(f"plateau drifts by {drift:.3g} +- {drift_err:.2g} between its halves")
         if extra == 0.0:  # no fitted transient to go by: a rule of thumb
             extra, rough = duration, True

@@ -99,3 +99,13 @@ def test_too_short_series_is_flagged_with_the_time_to_go():
     # 20 independent samples need 20 g dt = 190 t0: about 140 t0 more than the
     # 50 t0 run; the low-biased g makes the advice shorter, so: 20..300 t0.
     assert 20 < np.median(extras) < 300
+
+
+def test_settling_bed_below_flux_tolerance_is_at_rest():
+    # a bed whose last grains settle: Q ~ 1e-6 exp(-t/20) plus 1e-8 noise, far
+    # below flux_tolerance = 1e-4 (1 % of one grain's flux in a 40 d box)
+    rng = np.random.default_rng(14)
+    t = np.arange(240) * 0.25
+    q = 1e-6 * np.exp(-t / 20) + 1e-8 * rng.normal(size=len(t))
+    s = detect_saturation(t, q)
+    assert s.saturated and abs(s.mean) < 1e-6
