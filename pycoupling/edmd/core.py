@@ -56,6 +56,9 @@ NC = 13
 ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_LOST = 0, 1, 2, 3
 # accumulators
 ACC_VIRIAL = 0
+# contacts of a sleeping grain count as supports up to this gap (d): above the
+# 1e-3 d that the engine opens in a deposited bed (engine.BED_LIFT)
+HELD_GAP = 5e-3
 
 
 @numba.njit(cache=True, inline="always")
@@ -274,55 +277,60 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
 # -- sleeping -------------------------------------------------------------------
 @numba.njit(cache=True)
 def wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, j, now):
-    """Wake grain j and, in cascade, the sleeping grains resting on it (in
-    contact within 1e-3 d and with their centre higher): a grain must not
-    stay asleep above a support that moves."""
-    stack = np.empty(64, np.int64)
-    woken = np.empty(64, np.int64)
-    nstack = 0
-    nwoken = 0
-    stack[nstack] = j
-    nstack += 1
+    """Wake grain j: it becomes mobile, at rest, at time `now`."""
     S[j, ASLEEP] = 0
+    F[j, INVM] = 1.0 / F[j, M]
+    F[j, T] = now
+    F[j, VX] = 0.0
+    F[j, VY] = 0.0
+    F[j, W] = 0.0
+    F[j, SLOW] = now
+    S[j, COUNT] += 1
+    CNT[C_WAKE] += 1
+    predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, j, now, True)
+
+
+@numba.njit(cache=True)
+def is_held(F, S, P, IP, head, j, now):
+    """Whether the sleeping grain j is still held by its supports: grains in
+    contact (gap below HELD_GAP) that are static or slow (speed below
+    sleep_velocity), whose contact normals have the upward direction inside
+    their cone, so that frictionless contacts could carry j's weight."""
     ncx, ncy = IP[IP_NCX], IP[IP_NCY]
     periodic = IP[IP_PERIODIC_Y] != 0
-    while nstack > 0:
-        nstack -= 1
-        u = stack[nstack]
-        F[u, INVM] = 1.0 / F[u, M]
-        F[u, T] = now
-        F[u, VX] = 0.0
-        F[u, VY] = 0.0
-        F[u, W] = 0.0
-        F[u, SLOW] = now
-        S[u, COUNT] += 1
-        CNT[C_WAKE] += 1
-        if nwoken == len(woken):
-            woken = np.concatenate((woken, np.empty(len(woken), np.int64)))
-        woken[nwoken] = u
-        nwoken += 1
-        cx, cy = S[u, CX], S[u, CY]
-        for dy in range(-1, 2):
-            yy = cy + dy
-            if periodic:
-                yy %= ncy
-            elif yy < 0 or yy >= ncy:
-                continue
-            for dx in range(-1, 2):
-                k = head[yy * ncx + (cx + dx) % ncx]
-                while k >= 0:
-                    if S[k, ASLEEP] != 0 and F[k, Y] > F[u, Y]:
-                        rx = wrap(F[k, X] - F[u, X], P[P_L])
-                        ry = F[k, Y] - F[u, Y]
-                        if math.sqrt(rx * rx + ry * ry) < F[k, A] + F[u, A] + 1e-3:
-                            S[k, ASLEEP] = 0
-                            if nstack == len(stack):
-                                stack = np.concatenate((stack, np.empty(len(stack), np.int64)))
-                            stack[nstack] = k
-                            nstack += 1
-                    k = S[k, NEXT]
-    for m in range(nwoken):
-        predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, woken[m], now, True)
+    g = P[P_G]
+    vs2 = P[P_VSLEEP] * P[P_VSLEEP]
+    cx, cy = S[j, CX], S[j, CY]
+    right = math.pi  # smallest normal angle in (-pi/2, pi/2]
+    left = 0.0  # largest normal angle in [pi/2, 3 pi/2)
+    has_right = False
+    has_left = False
+    for dy in range(-1, 2):
+        yy = cy + dy
+        if periodic:
+            yy %= ncy
+        elif yy < 0 or yy >= ncy:
+            continue
+        for dx in range(-1, 2):
+            k = head[yy * ncx + (cx + dx) % ncx]
+            while k >= 0:
+                if k != j:
+                    xk, yk, vxk, vyk = pos_at(F, S, k, now, g)
+                    rx = wrap(F[j, X] - xk, P[P_L])
+                    ry = F[j, Y] - yk
+                    dist = math.sqrt(rx * rx + ry * ry)
+                    if dist < F[j, A] + F[k, A] + HELD_GAP and vxk * vxk + vyk * vyk <= vs2:
+                        ang = math.atan2(ry, rx)
+                        if ang < -0.5 * math.pi:
+                            ang += 2.0 * math.pi
+                        if ang <= 0.5 * math.pi:
+                            has_right = True
+                            right = min(right, ang)
+                        if ang >= 0.5 * math.pi:
+                            has_left = True
+                            left = max(left, ang)
+                k = S[k, NEXT]
+    return has_right and has_left and left - right <= math.pi
 
 
 # -- event processing ---------------------------------------------------------------
@@ -486,8 +494,8 @@ def drag_and_sleep(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, now, 
     and it touched a static grain (fixed or asleep) within that time (so a
     grain slowing at the top of a hop never sleeps).  A
     sleeping grain is static (an infinite mass) and feels no drag; it wakes
-    when hit with a normal speed above sleep_velocity, or when a grain it
-    rests on wakes.
+    when hit with a normal speed above sleep_velocity, or, checked here, when
+    it is no longer held (``is_held``): a support moved away.
     """
     n = F.shape[0]
     g = P[P_G]
@@ -497,7 +505,11 @@ def drag_and_sleep(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, now, 
     tsleep = P[P_TSLEEP]
     sleep_on = IP[IP_SLEEP] != 0
     for i in range(n):
-        if is_static(S, i):
+        if S[i, ASLEEP] != 0:
+            if not is_held(F, S, P, IP, head, i, now):
+                wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, i, now)
+            continue
+        if S[i, FIXED] != 0:
             continue
         dtl = now - F[i, T]
         vy = F[i, VY] - g * dtl

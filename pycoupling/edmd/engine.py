@@ -298,7 +298,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
     drag_on = scene.fluid.profile != "none"
     every_dt = drag_on or e.sleep
     duration = run_.duration
-    rows = [sim.measure()]
+    rows = [sim.measure() | {"wall_s": 0.0}]
     k_drag, k_out, k_snap = 1, 1, 0
     snap_on = run_.snapshot_interval > 0
     if snap_on:
@@ -334,7 +334,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
                 raise type(exc)(exc.reason, out) from None
             if scene.fluid.bed_surface == "measured" and not scene.is_gas:
                 sim.remeasure_bed_surface()
-            rows.append(sim.measure())
+            rows.append(sim.measure() | {"wall_s": time.perf_counter() - start})
             bar.update(sim.time - bar.n)
             if time.perf_counter() - start > run_.wall_time_limit:
                 raise EngineError(f"wall-clock limit run.wall_time_limit = "
