@@ -301,8 +301,10 @@ def is_held(F, S, P, IP, head, j, now):
     g = P[P_G]
     vs2 = P[P_VSLEEP] * P[P_VSLEEP]
     cx, cy = S[j, CX], S[j, CY]
-    right = math.pi  # smallest normal angle in (-pi/2, pi/2]
-    left = 0.0  # largest normal angle in [pi/2, 3 pi/2)
+    # the up direction lies in the cone of two normals, one on each side of it,
+    # when the steepest of the right-hand ones and of the left-hand ones span <= pi
+    right = -math.pi  # largest normal angle in (-pi/2, pi/2]
+    left = 2.0 * math.pi  # smallest normal angle in [pi/2, 3 pi/2)
     has_right = False
     has_left = False
     for dy in range(-1, 2):
@@ -325,10 +327,10 @@ def is_held(F, S, P, IP, head, j, now):
                             ang += 2.0 * math.pi
                         if ang <= 0.5 * math.pi:
                             has_right = True
-                            right = min(right, ang)
+                            right = max(right, ang)
                         if ang >= 0.5 * math.pi:
                             has_left = True
-                            left = max(left, ang)
+                            left = min(left, ang)
                 k = S[k, NEXT]
     return has_right and has_left and left - right <= math.pi
 
