@@ -70,10 +70,11 @@ def collect(out: Path, runs=None) -> pd.DataFrame:
                      "u_star": float(params["u_star"]), "hash": params["hash"],
                      "pair_key": params["pair_key"], "state": state, "reason": reason,
                      "wall_time_s": wall, "bed_sha": _sha(folder / "bed.csv"),
-                     "duration": params["scene"]["run"]["duration"]})
+                     "duration": params["scene"]["run"]["duration"],
+                     "study": params.get("study", "")})
     return pd.DataFrame(rows, columns=["folder", "engine", "profile", "fluid_profile",
                                        "u_star", "hash", "pair_key", "state", "reason",
-                                       "wall_time_s", "bed_sha", "duration"])
+                                       "wall_time_s", "bed_sha", "duration", "study"])
 
 
 def saturation_table(out: Path, table: pd.DataFrame) -> pd.DataFrame:
@@ -249,7 +250,8 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     table = collect(out, runs)
-    sat = saturation_table(out, table)
+    # study runs ([study.NAME] of the sweep) have their own sections, not the flux laws
+    sat = saturation_table(out, table[table["study"] == ""])
     write_atomic(out / "saturation.csv", sat.to_csv(index=False, float_format="%.6g"))
     laws = flux_laws(sat)
     write_atomic(out / "fluxlaws.csv", laws.to_csv(index=False, float_format="%.6g"))

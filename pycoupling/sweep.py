@@ -17,6 +17,20 @@ A sweep file (TOML; shipped ones in pycoupling/sweeps/, used by name):
     [engine.liggghts]            # run settings of one engine only (optional)
     "liggghts.t_contact" = 0.01
 
+    [study.grains]               # extra runs of a study (optional, any name):
+    set = { "run.snapshot_interval" = 0.5 }         # overrides of all its runs
+    runs = [{ profile = "log", u_star = 0.3 },      # each on every engine, from
+            { profile = "log", u_star = 0.3,        # that profile's scene and set
+              set = { "grains.size_distribution" = "bidisperse" } }]
+
+A study run is planned after the flux-law runs, with the overrides common,
+profile, engine, study set, run set, then fluid.u_star; its folder name starts
+with the study's name, its params.json records ``study``, and its pair_key is
+prefixed by the study's name so that it pairs only with the other engine's run
+of the same study.  The report leaves study runs out of the flux laws and the
+cross-code table; each study's own section reads them.  Keys of a study table
+other than set and runs are left to that study's own code.
+
 Overrides apply in the order common, profile, engine, then fluid.u_star.  Runs
 of the two engines whose scenes agree in everything the physics and the bed
 depend on (the [grains], [box], [bottom], [bed] and [fluid] tables) form a
@@ -81,6 +95,15 @@ class ProfileSpec:
 
 
 @dataclass(frozen=True)
+class StudyRunSpec:
+    """One entry of a study's runs list, run on every engine."""
+    study: str
+    profile: str
+    u_star: float
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class SweepSpec:
     name: str
     engines: tuple[str, ...]
@@ -89,6 +112,8 @@ class SweepSpec:
     per_engine: dict
     source_text: str
     base_dir: Path
+    study_runs: tuple[StudyRunSpec, ...] = ()
+    studies: dict = field(default_factory=dict)  # raw [study.NAME] tables
 
 
 @dataclass(frozen=True)
@@ -99,19 +124,23 @@ class RunSpec:
     u_star: float
     scene: Scene
     hash: str
+    study: str = ""  # "" for the flux-law runs
 
     @property
     def folder_name(self) -> str:
-        return f"{self.engine}-{self.profile}-u{self.u_star:.4g}-{self.hash}"
+        prefix = f"{self.study}-" if self.study else ""
+        return f"{prefix}{self.engine}-{self.profile}-u{self.u_star:.4g}-{self.hash}"
 
     @property
     def pair_key(self) -> str:
-        """Equal for runs whose physics and bed agree (a cross-code pair)."""
-        return physics_digest(self.scene)
+        """Equal for runs whose physics and bed agree (a cross-code pair),
+        within one study."""
+        digest = physics_digest(self.scene)
+        return f"{self.study}-{digest}" if self.study else digest
 
     def params(self) -> dict:
         return {"engine": self.engine, "profile": self.profile, "u_star": self.u_star,
-                "hash": self.hash, "pair_key": self.pair_key,
+                "hash": self.hash, "pair_key": self.pair_key, "study": self.study,
                 "scene": self.scene.to_dict()}
 
 
@@ -161,7 +190,7 @@ def load_sweep(source: str | Path) -> SweepSpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep {source}: {exc}") from exc
-    known = {"name", "engines", "set", "profile", "engine"}
+    known = {"name", "engines", "set", "profile", "engine", "study"}
     unknown = set(data) - known
     if unknown:
         raise SweepError(f"unknown sweep keys {sorted(unknown)}: allowed are {sorted(known)}")
@@ -195,9 +224,39 @@ def load_sweep(source: str | Path) -> SweepSpec:
         if eng not in ENGINES:
             raise SweepError(f"engine.{eng}: not an engine ({', '.join(ENGINES)})")
         per_engine[eng] = _flatten(table, f"engine.{eng}")
+    studies = data.get("study") or {}
+    if not isinstance(studies, dict):
+        raise SweepError(f"study must be tables [study.NAME], got {studies!r}")
+    study_runs = _study_runs(studies, {p.label for p in profiles})
     name = data.get("name", path.stem)
     return SweepSpec(str(name), tuple(engines), tuple(profiles),
-                     _flatten(data.get("set", {}), "set"), per_engine, text, base)
+                     _flatten(data.get("set", {}), "set"), per_engine, text, base,
+                     study_runs, studies)
+
+
+def _study_runs(studies: dict, labels: set[str]) -> tuple[StudyRunSpec, ...]:
+    """The runs lists of the [study.NAME] tables (see the module notes)."""
+    out = []
+    for name, table in studies.items():
+        if not isinstance(table, dict):
+            raise SweepError(f"study.{name} must be a table")
+        common = _flatten(table.get("set", {}), f"study.{name}.set")
+        entries = table.get("runs", [])
+        if not isinstance(entries, list):
+            raise SweepError(f"study.{name}.runs must be a list of tables")
+        for k, entry in enumerate(entries):
+            key = f"study.{name}.runs[{k}]"
+            if not isinstance(entry, dict) or set(entry) - {"profile", "u_star", "set"}:
+                raise SweepError(f"{key} = {entry!r}: a table of profile, u_star and set")
+            if entry.get("profile") not in labels:
+                raise SweepError(f"{key}.profile = {entry.get('profile')!r}: one of "
+                                 f"{', '.join(sorted(labels))}")
+            u = entry.get("u_star")
+            if not isinstance(u, (int, float)) or isinstance(u, bool) or u < 0:
+                raise SweepError(f"{key}.u_star = {u!r}: a number >= 0")
+            out.append(StudyRunSpec(name, entry["profile"], float(u),
+                                    {**common, **_flatten(entry.get("set", {}), key + ".set")}))
+    return tuple(out)
 
 
 def plan(spec: SweepSpec) -> list[RunSpec]:
@@ -213,6 +272,19 @@ def plan(spec: SweepSpec) -> list[RunSpec]:
                 except SceneError as exc:
                     raise SweepError(f"profile.{prof.label}, u* = {u:g}, {engine}: {exc}") from exc
                 runs.append(RunSpec(engine, prof.label, u, scene, run_hash(scene, engine)))
+    profiles = {p.label: p for p in spec.profiles}
+    for sr in spec.study_runs:
+        prof = profiles[sr.profile]
+        for engine in spec.engines:
+            overrides = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}),
+                         **sr.overrides, "fluid.u_star": sr.u_star}
+            try:
+                scene = load_scene(prof.scene, overrides)
+            except SceneError as exc:
+                raise SweepError(f"study.{sr.study}, profile {sr.profile}, u* = {sr.u_star:g}, "
+                                 f"{engine}: {exc}") from exc
+            runs.append(RunSpec(engine, sr.profile, sr.u_star, scene, run_hash(scene, engine),
+                                sr.study))
     seen = {}
     for r in runs:
         if r.hash in seen:
