@@ -196,6 +196,10 @@ def static_time(F, S, P, IP, i, k, now, horizon):
         if h < 0.0:
             return INF
         horizon = min(horizon, h)
+    # out of reach within the horizon: the gap exceeds the distance flown
+    gap = math.sqrt(rx * rx + ry * ry) - sigma
+    if gap > horizon * (math.sqrt(vxi * vxi + vyi * vyi) + 0.5 * g * horizon):
+        return INF
     return static_pair_time(rx, ry, vxi, vyi, g, sigma, horizon)
 
 
@@ -250,26 +254,32 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
             t = 0.0 if vy > 0.0 else INF
         if t < best:
             best, kind, partner = t, EV_LID, -1
-    for dy in range(-1, 2):
-        yy = cy + dy
-        if periodic:
-            yy %= ncy
-        elif yy < 0 or yy >= ncy:
-            continue
-        for dx in range(-1, 2):
-            k = head[yy * ncx + (cx + dx) % ncx]
-            while k >= 0:
-                if k != i:
-                    if is_static(S, k):
-                        t = static_time(F, S, P, IP, i, k, now, best)
-                    else:
-                        t = mobile_time(F, S, P, IP, i, k, now)
-                        if notify and now + t < EVT[k]:
-                            set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + t, EV_COLL, i,
-                                      S[i, COUNT])
-                    if t < best:
-                        best, kind, partner = t, EV_COLL, k
-                k = S[k, NEXT]
+    # mobile neighbours first (a cheap quadratic each), then the static ones with
+    # the horizon shrunk to the best time so far (a quartic each, mostly skipped)
+    for static_pass in range(2):
+        for dy in range(-1, 2):
+            yy = cy + dy
+            if periodic:
+                yy %= ncy
+            elif yy < 0 or yy >= ncy:
+                continue
+            for dx in range(-1, 2):
+                k = head[yy * ncx + (cx + dx) % ncx]
+                while k >= 0:
+                    if k != i:
+                        if is_static(S, k):
+                            if static_pass == 1:
+                                t = static_time(F, S, P, IP, i, k, now, best)
+                                if t < best:
+                                    best, kind, partner = t, EV_COLL, k
+                        elif static_pass == 0:
+                            t = mobile_time(F, S, P, IP, i, k, now)
+                            if notify and now + t < EVT[k]:
+                                set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + t, EV_COLL,
+                                          i, S[i, COUNT])
+                            if t < best:
+                                best, kind, partner = t, EV_COLL, k
+                    k = S[k, NEXT]
     count = S[partner, COUNT] if kind == EV_COLL else 0
     set_event(EVT, EVK, EVP, EVC, heap, hpos, i, now + best, kind, partner, count)
 

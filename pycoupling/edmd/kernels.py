@@ -62,18 +62,26 @@ def _fpp(t, rx, ry, vx, vy, g):
 
 @numba.njit(cache=True)
 def _root_fp(a, b, rx, ry, vx, vy, g):
-    """The root of f' in [a, b], where f' is monotone and changes sign."""
+    """The root of f' in [a, b], where f' is monotone and changes sign:
+    Newton steps on f' (with f'' known) kept inside the bracket, else bisection."""
     fa = _fp(a, rx, ry, vx, vy, g)
-    for _ in range(200):
-        m = 0.5 * (a + b)
-        if m <= a or m >= b:
-            break
-        fm = _fp(m, rx, ry, vx, vy, g)
-        if (fm > 0.0) == (fa > 0.0):
-            a, fa = m, fm
+    t = 0.5 * (a + b)
+    for _ in range(100):
+        ft = _fp(t, rx, ry, vx, vy, g)
+        if ft == 0.0:
+            return t
+        if (ft > 0.0) == (fa > 0.0):
+            a, fa = t, ft
         else:
-            b = m
-    return 0.5 * (a + b)
+            b = t
+        d = _fpp(t, rx, ry, vx, vy, g)
+        tn = t - ft / d if d != 0.0 else 0.5 * (a + b)
+        if not (a < tn < b):
+            tn = 0.5 * (a + b)
+        if abs(tn - t) <= 1e-15 * (1.0 + abs(t)) or b - a <= 4e-16 * (1.0 + abs(b)):
+            return tn
+        t = tn
+    return t
 
 
 @numba.njit(cache=True)
@@ -124,47 +132,45 @@ def static_pair_time(rx, ry, vx, vy, g, sigma, horizon):
     if not horizon > 0.0:
         return INF
     T = horizon
-    # zeros of f'' (pieces where f' is monotone)
-    br = np.empty(4)
-    nb = 0
-    br[nb] = 0.0
-    nb += 1
+    # zeros of f'' (a quadratic): up to two breakpoints b1 <= b2 inside (0, T)
+    b1, b2 = T, T
     disc = 9.0 * vy * vy - 6.0 * (vx * vx + vy * vy - g * ry)
     if disc > 0.0:
         s = math.sqrt(disc) / (3.0 * g)
-        for tb in (vy / g - s, vy / g + s):
-            if 0.0 < tb < T:
-                br[nb] = tb
-                nb += 1
-    br[nb] = T
-    nb += 1
-    # zeros of f' (pieces where f is monotone)
-    pts = np.empty(8)
-    npt = 0
-    pts[npt] = 0.0
-    npt += 1
-    for k in range(nb - 1):
-        a, b = br[k], br[k + 1]
-        fa = _fp(a, rx, ry, vx, vy, g)
-        fb = _fp(b, rx, ry, vx, vy, g)
-        if (fa > 0.0 and fb < 0.0) or (fa < 0.0 and fb > 0.0):
-            pts[npt] = _root_fp(a, b, rx, ry, vx, vy, g)
-            npt += 1
-    pts[npt] = T
-    npt += 1
-    for k in range(npt - 1):
-        a, b = pts[k], pts[k + 1]
+        lo, hi = vy / g - s, vy / g + s
+        if 0.0 < lo < T:
+            b1 = lo
+            if hi < T:
+                b2 = hi
+        elif 0.0 < hi < T:
+            b1 = hi
+    # on each piece f' is monotone: split it at the zero of f', if any, and
+    # look for a downward zero of f on each monotone part, in time order
+    a = 0.0
+    for piece in range(3):
+        b = b1 if piece == 0 else (b2 if piece == 1 else T)
         if b <= a:
             continue
-        fa = _f(a, rx, ry, vx, vy, g, s2)
-        fb = _f(b, rx, ry, vx, vy, g, s2)
-        if fb < fa:  # f decreasing: the grains approach
-            if fa <= 0.0:
-                # touching (within round-off) and turning towards each other without
-                # having separated: a contact now, not a pass through
-                return a
-            if fb <= 0.0:
-                return _root_f(a, b, rx, ry, vx, vy, g, s2)
+        fpa = _fp(a, rx, ry, vx, vy, g)
+        fpb = _fp(b, rx, ry, vx, vy, g)
+        m = b
+        if (fpa > 0.0 and fpb < 0.0) or (fpa < 0.0 and fpb > 0.0):
+            m = _root_fp(a, b, rx, ry, vx, vy, g)
+        for part in range(2):
+            lo = a if part == 0 else m
+            hi = m if part == 0 else b
+            if hi <= lo:
+                continue
+            flo = _f(lo, rx, ry, vx, vy, g, s2)
+            fhi = _f(hi, rx, ry, vx, vy, g, s2)
+            if fhi < flo:  # f decreasing: the grains approach
+                if flo <= 0.0:
+                    # touching (within round-off) and turning towards each other
+                    # without having separated: a contact now, not a pass through
+                    return lo
+                if fhi <= 0.0:
+                    return _root_f(lo, hi, rx, ry, vx, vy, g, s2)
+        a = b
     return INF
 
 
