@@ -256,7 +256,10 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
             best, kind, partner = t, EV_LID, -1
     # mobile neighbours first (a cheap quadratic each), then the static ones with
     # the horizon shrunk to the best time so far (a quartic each, mostly skipped)
+    any_static = False
     for static_pass in range(2):
+        if static_pass == 1 and not any_static:
+            break
         for dy in range(-1, 2):
             yy = cy + dy
             if periodic:
@@ -268,6 +271,7 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
                 while k >= 0:
                     if k != i:
                         if is_static(S, k):
+                            any_static = True
                             if static_pass == 1:
                                 t = static_time(F, S, P, IP, i, k, now, best)
                                 if t < best:
