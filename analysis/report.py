@@ -361,6 +361,8 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
                            ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
                             "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
+    from .grain_report import grain_section  # '## Grain statistics', runs with snapshots
+    lines += grain_section(out, table, fig_dir)
     lines += ["## Figures", ""]
     for caption, path in figures:
         lines.append(f"![{caption}]({path.relative_to(out)})")
