@@ -222,3 +222,41 @@ def test_statistics_from_a_real_run(engine, tmp_path):
     assert g_run.mode_series["y_s"].nunique() == 1
     row = g.summary_row()
     assert row["n_snapshots"] == 4 and row["snapshot_interval"] == pytest.approx(0.5)
+
+
+def test_report_section_from_a_tiny_grains_study(tmp_path):
+    """A [study.grains] table plans one run per engine with snapshots; the
+    report section computes from their folders and writes its table and figures."""
+    if not _engine_ok("liggghts"):
+        pytest.skip("the liggghts binary is not on the PATH")
+    from analysis.grain_report import grain_section
+    from analysis.report import collect
+    from pycoupling.results import write_json
+    from pycoupling.sweep import execute_run, load_sweep, plan
+
+    sweep = tmp_path / "tiny.toml"
+    sweep.write_text('engines = ["edmd", "liggghts"]\n'
+                     '[set]\n"box.width" = 10.0\n"bed.n_grains" = 40\n"run.duration" = 2.0\n'
+                     '"grains.mass_model" = "sphere"\n'
+                     '[profile.log]\nscene = "saltation-log"\nu_star = [0.3]\n'
+                     '[study.grains]\nset = { "run.snapshot_interval" = 0.5 }\n'
+                     'runs = [{ profile = "log", u_star = 0.4, '
+                     'set = { "grains.size_distribution" = "bidisperse" } }]\n')
+    runs = [r for r in plan(load_sweep(sweep)) if r.study == "grains"]
+    assert [r.engine for r in runs] == ["edmd", "liggghts"]
+    assert len({r.pair_key for r in runs}) == 1 and runs[0].folder_name.startswith("grains-")
+    for r in runs:
+        folder = tmp_path / "runs" / r.folder_name
+        folder.mkdir(parents=True)
+        write_json(folder / "params.json", r.params())
+        assert execute_run(r.scene, r.engine, str(folder))["status"] == "ok"
+    fig_dir = tmp_path / "figures"
+    fig_dir.mkdir()
+    lines = grain_section(tmp_path, collect(tmp_path, runs), fig_dir)
+    text = "\n".join(lines)
+    assert lines[0] == "## Grain statistics" and "statistics failed" not in text
+    table = __import__("pandas").read_csv(tmp_path / "grainstats.csv")
+    assert sorted(table["engine"]) == ["edmd", "liggghts"]
+    assert np.allclose(table["share_rest"] + table["share_creep"] + table["share_saltation"], 1)
+    for name in ("grains_modes.png", "grains_waits.png", "grains_segregation.png"):
+        assert (fig_dir / name).exists()
