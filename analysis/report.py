@@ -303,7 +303,8 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
               "## Runs", "",
               f"{len(table)} planned: {counts.get('done', 0)} finished, "
               f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing.", ""]
-    failed = table[table["state"] == "failed"]
+    # failures of the stability study are its measured outcomes, listed in its section
+    failed = table[(table["state"] == "failed") & (table["study"] != "stability")]
     if len(failed):
         lines += ["Failed runs (reason; the run folder holds summary.json with the traceback, "
                   "sweep.log and the engine's own log):", ""]
@@ -361,6 +362,8 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
                            ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
                             "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
+    from .study_report import study_sections  # speed against accuracy; where methods fail
+    lines += study_sections(out, table, spec, fig_dir)
     from .grain_report import grain_section  # '## Grain statistics', runs with snapshots
     lines += grain_section(out, table, fig_dir)
     lines += ["## Figures", ""]

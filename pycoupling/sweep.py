@@ -285,6 +285,9 @@ def plan(spec: SweepSpec) -> list[RunSpec]:
                                  f"{engine}: {exc}") from exc
             runs.append(RunSpec(engine, sr.profile, sr.u_star, scene, run_hash(scene, engine),
                                 sr.study))
+    # the accuracy and stability studies (pycoupling.studies), one run per distinct scene
+    from .studies import study_runs
+    runs += study_runs(spec)
     seen = {}
     for r in runs:
         if r.hash in seen:
@@ -473,7 +476,8 @@ def main(args) -> int:
     """`pycoupling sweep FILE --out OUT [--scheduler ADDR] [--workers N] [--retry-failed]`.
 
     Exit status 0 when every run of the plan has finished, 1 when some runs
-    failed (the report is written either way), 2 for a bad sweep file.
+    failed (runs of the stability study excepted: their failures are its
+    measured outcomes) (the report is written either way), 2 for a bad sweep file.
     """
     try:
         spec = load_sweep(args.sweep_file)
@@ -498,8 +502,15 @@ def main(args) -> int:
         print(f"pycoupling: bad sweep: {exc}", file=sys.stderr)
         return 2
     failed = result.failed + result.kept_failed
+    # a failed run of the stability study is a measured outcome (its report section)
+    from .studies import EXPECTED_FAILURE_STUDIES
+    expected = {r.folder_name for r in result.runs if r.study in EXPECTED_FAILURE_STUDIES}
+    outcomes = [n for n in failed if n in expected]
+    failed = [n for n in failed if n not in expected]
     print(f"sweep {spec.name}: {len(result.runs)} runs, {len(result.skipped)} already done, "
-          f"{len(result.ran)} run now, {len(failed)} failed -> {result.report or out}")
+          f"{len(result.ran)} run now, {len(failed)} failed -> {result.report or out}"
+          + (f" ({len(outcomes)} stability-map runs failed as measured outcomes)"
+             if outcomes else ""))
     for name in failed:
         print(f"  failed: {name}")
     return 1 if failed else 0

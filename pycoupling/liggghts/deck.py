@@ -35,6 +35,9 @@ VTK_PATTERN = SNAPSHOT_DIR + "/grains_*.vtk"
 #: largest dt / (shortest head-on contact duration) accepted (LIGGGHTS_NOTES:
 #: t_c/7 ran with warnings, t_c/4 lost hundreds of grains).
 MAX_TIMESTEP_RATIO = 1.0 / 8.0
+#: LIGGGHTS' smallest Young's modulus in SI units without 'soft_particles yes'
+#: (src/global_properties.cpp); below it the deck says 'soft_particles yes'.
+SOFT_PARTICLES_PA = 5e6
 #: impact speed, in units of contact_velocity, at which the shortest Hertz
 #: contact is estimated for the time step check (durations ~ v^(-1/5)).
 CHECK_SPEED_FACTOR = 10.0
@@ -162,6 +165,10 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
         poisson_ratio=_num(contact.poisson_ratio),
         restitution=_num(contact.restitution_input), friction=_num(contact.friction),
         characteristic_velocity=_num(contact.characteristic_velocity_m_s))
+    if contact.youngs_modulus < SOFT_PARTICLES_PA:
+        # LIGGGHTS refuses Y < 5 MPa in SI units unless told: soft grains (a large
+        # liggghts.t_contact, the stability map) are what the scene asked for
+        contact_block = "soft_particles  yes\n" + contact_block
     thermo_steps = output_steps
     deck = _template("slab.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density),

@@ -1,0 +1,146 @@
+"""Speed against accuracy: the relative error of Q_s of each setting from a
+converged reference run, its error bar, the Pareto front of wall time against
+error, the cheapest settings within a tolerance, and the settings that do not
+change the answer.  Pure functions on tables; drawing is in
+analysis.study_charts.
+
+Relative error e = Q / Q_ref - 1, with the errors of both propagated as if
+independent (the runs share their initial bed, which correlates them early
+and makes this conservative):  sigma_e = |Q / Q_ref| sqrt((s / Q)^2 +
+(s_ref / Q_ref)^2)  (s / Q read as s / |Q_ref| when Q = 0).
+
+A setting *does not change the answer* when |Q - Q_ref| <= AGREE_Z sigma of
+the difference, i.e. |e| <= AGREE_Z sigma_e.  A setting is *accurate to
+tol* when |e| <= tol; *shown* accurate when also |e| + AGREE_Z sigma_e <=
+tol (the error bar itself fits inside the tolerance).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+AGREE_Z = 2.0
+TOLERANCE = 0.05
+
+
+def relative_error(q: float, q_err: float, q_ref: float, q_ref_err: float) -> tuple[float, float]:
+    """(Q / Q_ref - 1, its one-sigma error), nan when Q_ref is 0 or missing."""
+    vals = [q, q_err, q_ref, q_ref_err]
+    if any(v is None or not math.isfinite(float(v)) for v in vals) or q_ref == 0:
+        return math.nan, math.nan
+    ratio = q / q_ref
+    rel_q = q_err / abs(q) if q != 0 else q_err / abs(q_ref)
+    err = abs(ratio if q != 0 else 1.0) * math.hypot(rel_q, q_ref_err / q_ref)
+    return ratio - 1.0, err
+
+
+def pareto_front(cost, error) -> np.ndarray:
+    """Boolean mask of the points no other point dominates: none is at most as
+    costly and at most as wrong (|error|) while strictly better in one.  Points
+    with a nan cost or error are never on the front."""
+    c = np.asarray(cost, float)
+    e = np.abs(np.asarray(error, float))
+    ok = np.isfinite(c) & np.isfinite(e)
+    front = np.zeros(len(c), bool)
+    for i in np.flatnonzero(ok):
+        dominated = ok & (c <= c[i]) & (e <= e[i]) & ((c < c[i]) | (e < e[i]))
+        front[i] = not dominated.any()
+    return front
+
+
+def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame:
+    """Add the error columns to a table of study points.
+
+    points: engine, label, role ('reference' or 'point'), settings (JSON
+    text), folder, reference_folder, state, wall_time_s, Q_s, Q_s_err,
+    saturated.  Adds Q_ref, Q_ref_err, rel_error, rel_error_err, agrees,
+    accurate, shown_accurate and pareto (per engine, over finished points
+    with an error, the reference included at error 0 +- its own).
+    """
+    frame = points.copy().reset_index(drop=True)
+    by_folder = frame.drop_duplicates("folder").set_index("folder")
+    cols = {c: [] for c in ("Q_ref", "Q_ref_err", "rel_error", "rel_error_err")}
+    for _, r in frame.iterrows():
+        ref = by_folder.loc[r["reference_folder"]] if r["reference_folder"] in by_folder.index \
+            else None
+        q_ref = float(ref["Q_s"]) if ref is not None and ref["state"] == "done" else math.nan
+        q_ref_err = float(ref["Q_s_err"]) if ref is not None and ref["state"] == "done" \
+            else math.nan
+        if r["state"] == "done" and r["role"] == "reference":
+            rel, rel_err = 0.0, (q_ref_err / abs(q_ref) if q_ref else math.nan)
+        elif r["state"] == "done":
+            rel, rel_err = relative_error(float(r["Q_s"]), float(r["Q_s_err"]), q_ref, q_ref_err)
+        else:
+            rel, rel_err = math.nan, math.nan
+        for k, v in zip(cols, (q_ref, q_ref_err, rel, rel_err)):
+            cols[k].append(v)
+    for k, v in cols.items():
+        frame[k] = v
+    finite = np.isfinite(frame["rel_error"]) & np.isfinite(frame["rel_error_err"])
+    frame["agrees"] = [bool(abs(e) <= AGREE_Z * s) if f else None
+                       for e, s, f in zip(frame["rel_error"], frame["rel_error_err"], finite)]
+    frame["accurate"] = [bool(abs(e) <= tol) if math.isfinite(e) else None
+                         for e in frame["rel_error"]]
+    frame["shown_accurate"] = [bool(abs(e) + AGREE_Z * s <= tol) if f else None
+                               for e, s, f in zip(frame["rel_error"], frame["rel_error_err"],
+                                                  finite)]
+    frame["pareto"] = False
+    for engine, g in frame.groupby("engine"):
+        frame.loc[g.index, "pareto"] = pareto_front(g["wall_time_s"], g["rel_error"])
+    return frame
+
+
+def cheapest_accurate(table: pd.DataFrame, engine: str) -> pd.Series | None:
+    """The cheapest finished point of `engine` with accurate True (the
+    reference counts), or None."""
+    g = table[(table["engine"] == engine) & (table["accurate"] == True)]  # noqa: E712
+    g = g[np.isfinite(g["wall_time_s"])]
+    if not len(g):
+        return None
+    return g.sort_values("wall_time_s").iloc[0]
+
+
+def unchanged_settings(table: pd.DataFrame, engine: str) -> tuple[list[str], list[str]]:
+    """(labels of the points that agree with the reference within their error
+    bars, labels of those that do not); failed points are in neither."""
+    g = table[(table["engine"] == engine) & (table["role"] == "point")]
+    same = [r["label"] for _, r in g.iterrows() if r["agrees"] is True]
+    differ = [r["label"] for _, r in g.iterrows() if r["agrees"] is False]
+    return same, differ
+
+
+def engine_sentence(table: pd.DataFrame, engine: str, tol: float = TOLERANCE) -> str:
+    """One sentence on `engine`: the cheapest tol-accurate settings and the
+    settings that do not change the answer."""
+    g = table[table["engine"] == engine]
+    if not len(g):
+        return f"{engine}: no accuracy runs."
+    ref = g[g["role"] == "reference"]
+    if not len(ref) or ref.iloc[0]["state"] != "done":
+        return f"{engine}: the reference run did not finish; nothing to compare with."
+    r0 = ref.iloc[0]
+    best = cheapest_accurate(table, engine)
+    parts = [f"**{engine}** (reference Q_s = {r0['Q_s']:.4g} +- {r0['Q_s_err']:.2g}, "
+             f"{r0['wall_time_s']:.3g} s):"]
+    if best is None:
+        parts.append(f"no setting is within {tol:.0%}")
+    else:
+        shown = " (shown: the error bar fits inside)" if best["shown_accurate"] else \
+            " (within the tolerance at its central value; its error bar is wider than " \
+            "the margin)"
+        text = "the reference settings themselves" if best["role"] == "reference" else \
+            f"`{best['label']}`"
+        parts.append(f"the cheapest settings within {tol:.0%} are {text}: "
+                     f"{best['wall_time_s']:.3g} s, error {best['rel_error']:+.1%} "
+                     f"+- {best['rel_error_err']:.1%}{shown}")
+    same, differ = unchanged_settings(table, engine)
+    parts.append("; settings that do not change the answer within "
+                 f"{AGREE_Z:g} error bars: " + (", ".join(f"`{s}`" for s in same) or "none"))
+    if differ:
+        parts.append("; settings that do: " + ", ".join(f"`{s}`" for s in differ))
+    failed = g[g["state"] != "done"]["label"].tolist()
+    if failed:
+        parts.append("; not finished: " + ", ".join(f"`{s}`" for s in failed))
+    return " ".join(parts[:2]) + "".join(parts[2:]) + "."

@@ -1,0 +1,179 @@
+"""The report sections of the accuracy and stability studies
+(pycoupling.studies): tables accuracy.csv and stability.csv, figures
+figures/accuracy.png and figures/stability.png, and the text.
+
+Order of ``study_sections``: the study points from the sweep (or its copy
+OUT/sweep.toml), the saturation analysis of each finished study run
+(analysis.saturation), then the accuracy section (analysis.accuracy) and the
+stability section (analysis.stability: each run's outcome measured from its
+summary, its Q_s against its reference's and, where it left snapshots, its
+largest overlap).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pycoupling.results import read_json, write_atomic
+
+from .accuracy import AGREE_Z, TOLERANCE, accuracy_table, engine_sentence
+from .stability import (CATEGORY_TEXT, OVERLAP_LIMIT, WRONG_FLUX_FRACTION, WRONG_FLUX_Z,
+                        classify_outcome, snapshot_overlap)
+
+
+def _points(out: Path, spec) -> list:
+    from pycoupling.studies import study_points
+    from pycoupling.sweep import load_sweep
+
+    if spec is None:
+        try:
+            spec = load_sweep(out / "sweep.toml")
+        except Exception:  # noqa: BLE001 - no sweep copy: no studies to report
+            return []
+    try:
+        return study_points(spec)
+    except Exception:  # noqa: BLE001 - a study that no longer plans: leave it out
+        return []
+
+
+def _runs_frame(out: Path, table: pd.DataFrame, points: list) -> pd.DataFrame:
+    from .report import saturation_table
+
+    folders = {p.folder for p in points} | {p.reference_folder for p in points}
+    sub = table[table["folder"].isin(folders)]
+    if not len(sub):
+        return pd.DataFrame(columns=["folder", "state", "wall_time_s", "Q_s", "Q_s_err",
+                                     "saturated"])
+    return saturation_table(out, sub).drop_duplicates("folder").set_index("folder")
+
+
+def _frame(points: list, runs: pd.DataFrame, study: str) -> pd.DataFrame:
+    rows = []
+    for p in points:
+        if p.study != study:
+            continue
+        row = p.row()
+        if p.folder in runs.index:
+            r = runs.loc[p.folder]
+            row.update(state=r["state"], wall_time_s=r["wall_time_s"], Q_s=r["Q_s"],
+                       Q_s_err=r["Q_s_err"], saturated=bool(r["saturated"]),
+                       reason=r.get("reason", ""))
+        else:
+            row.update(state="missing", wall_time_s=math.nan, Q_s=math.nan, Q_s_err=math.nan,
+                       saturated=False, reason="")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _accuracy_section(out: Path, frame: pd.DataFrame, fig_dir: Path) -> list[str]:
+    from .report import _md_table
+    from .study_charts import accuracy_chart
+
+    table = accuracy_table(frame)
+    write_atomic(out / "accuracy.csv", table.to_csv(index=False, float_format="%.6g"))
+    chart = accuracy_chart(table, fig_dir / "accuracy.png")
+    lines = ["## Speed against accuracy", "",
+             "One setting (or one listed group) changed at a time from a converged reference "
+             "run of each engine, same scene, bed and u*. Relative error e = Q_s / Q_s,ref - 1 "
+             "with both error bars propagated; wall time from each run's summary.json. A "
+             f"setting does not change the answer when |e| <= {AGREE_Z:g} sigma_e; it is "
+             f"within {TOLERANCE:.0%} when |e| <= {TOLERANCE:.0%} (and *shown* so when "
+             f"|e| + {AGREE_Z:g} sigma_e <= {TOLERANCE:.0%}). The Pareto front (no other "
+             "setting is both cheaper and more accurate) is joined by a line. Table: "
+             "`accuracy.csv`.", ""]
+    for engine in sorted(table["engine"].unique()):
+        lines += ["- " + engine_sentence(table, engine)]
+    lines += ["", _md_table(table.sort_values(["engine", "wall_time_s"]),
+                            ["engine", "label", "state", "wall_time_s", "Q_s", "Q_s_err",
+                             "saturated", "rel_error", "rel_error_err", "agrees", "accurate",
+                             "pareto"],
+                            ["engine", "settings", "state", "wall s", "Q_s", "err",
+                             "saturated", "rel. error", "err", "same answer", "within 5%",
+                             "Pareto"]),
+              f"![speed against accuracy]({chart.relative_to(out)})", ""]
+    return lines
+
+
+def _stability_section(out: Path, frame: pd.DataFrame, runs: pd.DataFrame,
+                       fig_dir: Path) -> list[str]:
+    from .report import _md_table
+    from .study_charts import stability_chart
+
+    rows = []
+    for _, p in frame.iterrows():
+        folder = out / "runs" / p["folder"]
+        try:
+            summary = read_json(folder / "summary.json")
+        except (OSError, ValueError):
+            summary = None
+        ref = runs.loc[p["reference_folder"]] if p["reference_folder"] in runs.index else None
+        ref_ok = ref is not None and ref["state"] == "done"
+        width = math.nan
+        overlap = math.nan
+        if summary and summary.get("status") == "ok":
+            width = float((summary.get("scene") or {}).get("box", {}).get("width") or math.nan)
+            overlap = snapshot_overlap(folder, width) if math.isfinite(width) else math.nan
+        is_ref = p["folder"] == p["reference_folder"]
+        outcome = classify_outcome(
+            summary, p["Q_s"], p["Q_s_err"],
+            ref["Q_s"] if ref_ok and not is_ref else math.nan,
+            ref["Q_s_err"] if ref_ok and not is_ref else math.nan, overlap)
+        if is_ref and outcome["category"] == "ok":
+            outcome["detail"] = "the reference of its row"
+        rows.append({**p.to_dict(), "max_overlap": overlap, "is_reference": is_ref,
+                     "ref_Q_s": ref["Q_s"] if ref_ok else math.nan, **outcome})
+    table = pd.DataFrame(rows)
+    write_atomic(out / "stability.csv", table.to_csv(index=False, float_format="%.6g"))
+    chart = stability_chart(table[table["role"] == "point"], fig_dir / "stability.png")
+    lines = ["## Where methods fail", "",
+             "A grid of two settings per engine; each point's outcome is measured: a failed "
+             "run by the error its engine raised (inelastic collapse, overlap, lost grains, "
+             "blow-up, wall-clock timeout; 'refused' is LIGGGHTS' check before it starts, "
+             "dt above 1/8 of the shortest expected contact), a finished one by its largest "
+             f"overlap in its last snapshot (above {OVERLAP_LIMIT:g} d: 'large overlap') and "
+             "by its Q_s against the reference settings at the same point ('wrong flux': "
+             f"more than {WRONG_FLUX_Z:g} error bars of the difference and "
+             f"{WRONG_FLUX_FRACTION:.0%} apart). Table: `stability.csv`.", ""]
+    pts = table[table["role"] == "point"]
+    for engine, g in pts.groupby("engine"):
+        counts = g["category"].value_counts()
+        text = ", ".join(f"{CATEGORY_TEXT[c]} {n}" for c, n in counts.items())
+        lines.append(f"- **{engine}** ({g['x_key'].iloc[0]} against {g['y_key'].iloc[0]}, "
+                     f"{len(g)} points): {text}.")
+        for cat in ("collapse", "refused", "lost", "overlap", "blowup", "wrong_flux", "timeout",
+                    "failed"):
+            sel = g[g["category"] == cat]
+            if len(sel):
+                lines.append(f"  {CATEGORY_TEXT[cat]}: " + "; ".join(
+                    f"`{r['label']}`" for _, r in sel.iterrows()))
+    lines += ["", _md_table(table.sort_values(["engine", "y", "x"]),
+                            ["engine", "label", "role", "category", "wall_time_s", "Q_s",
+                             "Q_s_err", "ref_Q_s", "max_overlap", "detail"],
+                            ["engine", "settings", "role", "outcome", "wall s", "Q_s", "err",
+                             "Q_s ref", "max overlap / d", "detail"]),
+              f"![stability map]({chart.relative_to(out)})", ""]
+    return lines
+
+
+def study_sections(out: str | Path, table: pd.DataFrame, spec=None,
+                   fig_dir: str | Path | None = None) -> list[str]:
+    """Markdown lines of the accuracy and stability sections (empty without
+    those studies); writes their tables and figures (module notes)."""
+    out = Path(out)
+    fig_dir = Path(fig_dir) if fig_dir is not None else out / "figures"
+    points = _points(out, spec)
+    if not points:
+        return []
+    runs = _runs_frame(out, table, points)
+    lines = []
+    acc = _frame(points, runs, "accuracy")
+    if len(acc):
+        lines += _accuracy_section(out, acc, fig_dir)
+    stab = _frame(points, runs, "stability")
+    if len(stab):
+        lines += _stability_section(out, stab, runs, fig_dir)
+    return lines
