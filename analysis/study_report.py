@@ -43,12 +43,17 @@ def _points(out: Path, spec) -> list:
 def _runs_frame(out: Path, table: pd.DataFrame, points: list) -> pd.DataFrame:
     from .report import saturation_table
 
-    folders = {p.folder for p in points} | {p.reference_folder for p in points}
-    sub = table[table["folder"].isin(folders)]
+    # by hash: a study run whose scene was already planned (a flux-law run) is that run
+    hashes = {_hash(p.folder) for p in points} | {_hash(p.reference_folder) for p in points}
+    sub = table[table["hash"].isin(hashes)]
     if not len(sub):
-        return pd.DataFrame(columns=["folder", "state", "wall_time_s", "Q_s", "Q_s_err",
-                                     "saturated"])
-    return saturation_table(out, sub).drop_duplicates("folder").set_index("folder")
+        return pd.DataFrame(columns=["hash", "folder", "state", "wall_time_s", "Q_s", "Q_s_err",
+                                     "saturated"]).set_index("hash")
+    return saturation_table(out, sub).drop_duplicates("hash").set_index("hash")
+
+
+def _hash(folder_name: str) -> str:
+    return folder_name.rsplit("-", 1)[-1]
 
 
 def _frame(points: list, runs: pd.DataFrame, study: str) -> pd.DataFrame:
@@ -57,9 +62,11 @@ def _frame(points: list, runs: pd.DataFrame, study: str) -> pd.DataFrame:
         if p.study != study:
             continue
         row = p.row()
-        if p.folder in runs.index:
-            r = runs.loc[p.folder]
-            row.update(state=r["state"], wall_time_s=r["wall_time_s"], Q_s=r["Q_s"],
+        if _hash(p.reference_folder) in runs.index:
+            row["reference_folder"] = runs.loc[_hash(p.reference_folder)]["folder"]
+        if _hash(p.folder) in runs.index:
+            r = runs.loc[_hash(p.folder)]
+            row.update(folder=r["folder"], state=r["state"], wall_time_s=r["wall_time_s"], Q_s=r["Q_s"],
                        Q_s_err=r["Q_s_err"], saturated=bool(r["saturated"]),
                        reason=r.get("reason", ""))
         else:
@@ -110,14 +117,15 @@ def _stability_section(out: Path, frame: pd.DataFrame, runs: pd.DataFrame,
             summary = read_json(folder / "summary.json")
         except (OSError, ValueError):
             summary = None
-        ref = runs.loc[p["reference_folder"]] if p["reference_folder"] in runs.index else None
+        ref_hash = _hash(p["reference_folder"])
+        ref = runs.loc[ref_hash] if ref_hash in runs.index else None
         ref_ok = ref is not None and ref["state"] == "done"
         width = math.nan
         overlap = math.nan
         if summary and summary.get("status") == "ok":
             width = float((summary.get("scene") or {}).get("box", {}).get("width") or math.nan)
             overlap = snapshot_overlap(folder, width) if math.isfinite(width) else math.nan
-        is_ref = p["folder"] == p["reference_folder"]
+        is_ref = _hash(p["folder"]) == ref_hash
         outcome = classify_outcome(
             summary, p["Q_s"], p["Q_s_err"],
             ref["Q_s"] if ref_ok and not is_ref else math.nan,

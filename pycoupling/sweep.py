@@ -286,8 +286,10 @@ def plan(spec: SweepSpec) -> list[RunSpec]:
             runs.append(RunSpec(engine, sr.profile, sr.u_star, scene, run_hash(scene, engine),
                                 sr.study))
     # the accuracy and stability studies (pycoupling.studies), one run per distinct scene
+    # (a study run whose scene is already planned is that run: reports find it by hash)
     from .studies import study_runs
-    runs += study_runs(spec)
+    planned = {r.hash for r in runs}
+    runs += [r for r in study_runs(spec) if r.hash not in planned]
     seen = {}
     for r in runs:
         if r.hash in seen:
