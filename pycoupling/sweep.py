@@ -29,7 +29,11 @@ with the study's name, its params.json records ``study``, and its pair_key is
 prefixed by the study's name so that it pairs only with the other engine's run
 of the same study.  The report leaves study runs out of the flux laws and the
 cross-code table; each study's own section reads them.  Keys of a study table
-other than set and runs are left to that study's own code.
+other than set and runs are left to that study's own code.  The studies
+``[study.accuracy]`` (speed against accuracy) and ``[study.stability]``
+(where methods fail) are expanded by pycoupling.studies into runs of the
+same kind, per engine; failed runs of the stability study are its measured
+outcomes and do not make the sweep's exit status 1.
 
 Overrides apply in the order common, profile, engine, then fluid.u_star.  Runs
 of the two engines whose scenes agree in everything the physics and the bed
