@@ -88,7 +88,7 @@ def saturation_table(out: Path, table: pd.DataFrame) -> pd.DataFrame:
             except Exception as exc:  # a broken series must not stop the report
                 row.update({"saturated": False, "reasons": f"analysis failed: {exc}"})
         rows.append(row)
-    frame = pd.DataFrame(rows)
+    frame = pd.DataFrame(rows, columns=None if rows else table.columns)  # no runs: no rows
     for col in ("Q_s", "Q_s_err", "t_sat", "saturated", "extra_time", "reasons", "n_eff",
                 "tau_int"):
         if col not in frame.columns:
