@@ -36,8 +36,8 @@ from .queue import heap_update
 X, Y, VX, VY, W, T, A, INVM, M, TLAST, SLOW, TSTATIC = range(12)
 NF = 12
 # int columns
-FIXED, ASLEEP, COUNT, CX, CY, NEXT, PREV = range(7)
-NS = 7
+FIXED, ASLEEP, COUNT, CX, CY, NEXT, PREV, SHORT = range(8)
+NS = 8
 # event kinds
 EV_NONE, EV_COLL, EV_CELL, EV_LID = 0, 1, 2, 3
 # float parameters
@@ -53,12 +53,15 @@ NIP = 8
  C_BAD_I, C_BAD_J, C_LOGN, C_TC) = range(13)
 NC = 13
 # status codes
-ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_LOST = 0, 1, 2, 3
+ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_LOST, ST_STALL = 0, 1, 2, 3, 4
 # accumulators
 ACC_VIRIAL = 0
 # contacts of a sleeping grain count as supports up to this gap (d): above the
 # 1e-3 d that the engine opens in a deposited bed (engine.BED_LIFT)
 HELD_GAP = 5e-3
+# collisions of one grain in a row, each within collapse_interval of the last,
+# after which an elastic (TC) sequence counts as a stalled clock
+STALL_COLLISIONS = 2000
 
 
 @numba.njit(cache=True, inline="always")
@@ -402,6 +405,7 @@ def process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, AC
     ACC[ACC_VIRIAL] += dist * Pn
     F[i, TLAST] = now
     S[i, COUNT] += 1
+    S[i, SHORT] = S[i, SHORT] + 1 if dti < P[P_COLLAPSE] else 0
     vs = P[P_VSLEEP]
     if vxi * vxi + vyi * vyi > vs * vs:
         F[i, SLOW] = now
@@ -412,11 +416,33 @@ def process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, AC
         F[j, VX], F[j, VY], F[j, W] = vxj, vyj, wj
         F[j, TLAST] = now
         S[j, COUNT] += 1
+        S[j, SHORT] = S[j, SHORT] + 1 if dtj < P[P_COLLAPSE] else 0
         if vxj * vxj + vyj * vyj > vs * vs:
             F[j, SLOW] = now
         CNT[C_PAIR] += 1
     if IP[IP_LOG]:
         log_event(LOG, CNT, now, i, j, EV_COLL)
+    if not bad and S[i, SHORT] >= 16:
+        # elastic (TC) collisions of a grain at one instant, over and over: a grain
+        # wedged at rest between static grains (asleep, exactly), or a chain of
+        # touching grains passing an impulse on (Newton's cradle, finite); past
+        # STALL_COLLISIONS in a row the clock has stalled, which is a collapse too
+        if IP[IP_SLEEP] != 0 and static_j and vxi * vxi + vyi * vyi <= vs * vs:
+            S[i, ASLEEP] = 1
+            F[i, VX] = 0.0
+            F[i, VY] = 0.0
+            F[i, W] = 0.0
+            F[i, INVM] = 0.0
+            S[i, COUNT] += 1
+            S[i, SHORT] = 0
+            CNT[C_SLEEP] += 1
+            predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+            return
+        if S[i, SHORT] >= STALL_COLLISIONS:
+            CNT[C_STATUS] = ST_STALL
+            CNT[C_BAD_I] = i
+            CNT[C_BAD_J] = j
+            return
     if bad:
         CNT[C_STATUS] = ST_COLLAPSE
         CNT[C_BAD_I] = i

@@ -194,6 +194,12 @@ class Simulation:
                 f"less than edmd.collapse_interval = {self.scene.edmd.collapse_interval:g} t0 "
                 f"after a previous collision; switch on the TC model (edmd.tc > "
                 f"collapse_interval, e.g. 1e-4)")
+        if status == c.ST_STALL:
+            raise InelasticCollapseError(
+                f"the clock stalled at t = {t:.6g} t0: grain {i} had {c.STALL_COLLISIONS} "
+                f"collisions in a row, each within edmd.collapse_interval = "
+                f"{self.scene.edmd.collapse_interval:g} t0 of the last (last partner {j}); "
+                f"a larger edmd.tc or sleeping grains (edmd.sleep) may help")
         raise OverlapError(f"grains {i} and {j} overlap at t = {t:.6g} t0 "
                            "(a numerical failure of the event-driven engine)")
 

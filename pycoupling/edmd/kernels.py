@@ -144,8 +144,10 @@ def static_pair_time(rx, ry, vx, vy, g, sigma, horizon):
                 b2 = hi
         elif 0.0 < hi < T:
             b1 = hi
-    # on each piece f' is monotone: split it at the zero of f', if any, and
-    # look for a downward zero of f on each monotone part, in time order
+    # on each piece f' is monotone and has at most one zero; the zeros of f'
+    # split [0, T] into segments where f is monotone (the zeros of f'' do not:
+    # splitting there too would let round-off decide on tiny segments)
+    seg = 0.0
     a = 0.0
     for piece in range(3):
         b = b1 if piece == 0 else (b2 if piece == 1 else T)
@@ -153,25 +155,33 @@ def static_pair_time(rx, ry, vx, vy, g, sigma, horizon):
             continue
         fpa = _fp(a, rx, ry, vx, vy, g)
         fpb = _fp(b, rx, ry, vx, vy, g)
-        m = b
         if (fpa > 0.0 and fpb < 0.0) or (fpa < 0.0 and fpb > 0.0):
             m = _root_fp(a, b, rx, ry, vx, vy, g)
-        for part in range(2):
-            lo = a if part == 0 else m
-            hi = m if part == 0 else b
-            if hi <= lo:
-                continue
-            flo = _f(lo, rx, ry, vx, vy, g, s2)
-            fhi = _f(hi, rx, ry, vx, vy, g, s2)
-            if fhi < flo:  # f decreasing: the grains approach
-                if flo <= 0.0:
-                    # touching (within round-off) and turning towards each other
-                    # without having separated: a contact now, not a pass through
-                    return lo
-                if fhi <= 0.0:
-                    return _root_f(lo, hi, rx, ry, vx, vy, g, s2)
+            t = _downward_zero(seg, m, rx, ry, vx, vy, g, s2)
+            if t >= 0.0:
+                return t
+            seg = m
         a = b
-    return INF
+    t = _downward_zero(seg, T, rx, ry, vx, vy, g, s2)
+    return t if t >= 0.0 else INF
+
+
+@numba.njit(cache=True)
+def _downward_zero(lo, hi, rx, ry, vx, vy, g, s2):
+    """On a segment where f is monotone: the time the grains touch while
+    approaching, or -1."""
+    if hi <= lo:
+        return -1.0
+    flo = _f(lo, rx, ry, vx, vy, g, s2)
+    fhi = _f(hi, rx, ry, vx, vy, g, s2)
+    if fhi < flo:  # f decreasing: the grains approach
+        if flo <= 0.0:
+            # touching (within round-off) and turning towards each other without
+            # having separated: a contact now, not a pass through
+            return lo
+        if fhi <= 0.0:
+            return _root_f(lo, hi, rx, ry, vx, vy, g, s2)
+    return -1.0
 
 
 @numba.njit(cache=True, inline="always")
