@@ -107,8 +107,10 @@ def test_shipped_sweeps_plan(name):
     profiles = {r.scene.fluid.profile for r in runs}
     assert profiles == {"log", "parabolic"}
     assert {r.engine for r in runs} == {"edmd", "liggghts"}
-    # every u* on both engines, as cross-code pairs
-    keys = pd.Series([r.pair_key for r in runs]).value_counts()
+    # every u* on both engines, as cross-code pairs (the accuracy and stability
+    # studies vary one engine's own settings: no pairs)
+    keys = pd.Series([r.pair_key for r in runs
+                      if r.study not in ("accuracy", "stability")]).value_counts()
     assert (keys == 2).all()
 
 
