@@ -204,3 +204,33 @@ def test_fast_engine_matches_naive_reference(gravity):
         # of order (free path / diameter) per collision, from 1e-16 to about 1e-9
         # after 150 events without gravity (1e-6 after 250); 1e-5 covers N_EVENTS.
         assert log[k, 0] == pytest.approx(t, rel=1e-5), f"event {k}"
+
+
+def test_elastic_bed_under_gravity_conserves_energy():
+    """Elastic smooth grains over the fixed bottom, with gravity and no fluid:
+    kinetic plus potential energy is conserved (exact free flight, energy-
+    conserving collisions, fixed grains as infinite masses) to round-off over
+    1e5 collisions, which exercises the quartic contact solver against fixed
+    grains; 1e-9 relative allows ~1e-14 per collision."""
+    scene = _scene("grains.restitution=1.0", "grains.friction=0.0", "edmd.tc=0",
+                   "box.width=20", "bed.n_grains=60")
+    from pycoupling.bed import build_bed
+    bed = build_bed(scene)
+    rng = np.random.default_rng(5)
+    vx = np.where(bed.fixed, 0.0, rng.normal(size=bed.n))
+    vy = np.where(bed.fixed, 0.0, rng.normal(size=bed.n))
+    sim = Simulation(scene, bed, velocities=(vx, vy))
+    mob = ~bed.fixed
+    m = bed.diameter ** 2
+
+    def energy():
+        x, y, vx, vy = sim.state()
+        return float(np.sum(m[mob] * (0.5 * (vx[mob] ** 2 + vy[mob] ** 2) + y[mob])))
+    e0 = energy()
+    t = 0.0
+    while sim.events["pair"] + sim.events["fixed"] < 100_000:
+        t += 5.0
+        sim.run_until(t)
+        sim.check()
+    assert sim.events["fixed"] > 10_000  # the bottom row took part
+    assert abs(energy() - e0) / e0 < 1e-9
