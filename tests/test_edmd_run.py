@@ -39,3 +39,15 @@ def test_saltation_run_writes_summary_timeseries_and_snapshots(tmp_path):
     mob = ~last.fixed
     flux = np.sum(last.diameter[mob] ** 2 * last.vx[mob]) / 20.0
     assert flux == pytest.approx(ts["flux"].iloc[-1], rel=1e-9)
+
+
+def test_wall_clock_limit_stops_the_run_and_records_why(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", "saltation-log", "--out", str(out), "--quiet", "--set", "box.width=20",
+                 "--set", "bed.n_grains=80", "--set", "run.duration=50",
+                 "--set", "run.wall_time_limit=0.001"])
+    assert code == 1
+    assert "wall-clock limit" in capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "failed" and "wall-clock limit" in s["reason"] and str(out) in s["reason"]
+    assert not (out / "timeseries.csv").exists()

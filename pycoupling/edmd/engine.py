@@ -36,6 +36,7 @@ GRID_MARGIN = 40.0  # d of cells above the initial bed; higher grains share the 
 # All heights are stretched by this factor about the lowest grain, which opens every
 # supporting contact by about 1e-3 d and never closes a gap (all |dy| grow).
 BED_LIFT = 1e-3
+EVENT_CHUNK = 1 << 21  # events between two looks at the wall clock
 
 
 class Simulation:
@@ -321,9 +322,14 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
             times.append(k_snap * run_.snapshot_interval)
         t_next = min(times)
         try:
-            sim.run_until(t_next)
+            # in chunks of events, so that the wall-clock limit holds even when the
+            # simulated clock crawls
+            while sim.run_until(t_next, max_events=EVENT_CHUNK) == EVENT_CHUNK:
+                if time.perf_counter() - start > run_.wall_time_limit:
+                    raise EngineError(f"wall-clock limit run.wall_time_limit = "
+                                      f"{run_.wall_time_limit:g} s reached at t = "
+                                      f"{sim.time:.4g} t0 (simulated time crawls)", out)
         except EngineError as exc:
-            exc.run_dir = str(out)
             raise type(exc)(exc.reason, out) from None
         if every_dt and t_next == k_drag * e.dt_drag:
             sim.drag_and_sleep(e.dt_drag, drag_on)
