@@ -15,11 +15,11 @@ def _numba_cache_dir() -> str:
     compiled, not the functions it calls (often inlined from other modules):
     after an edit of pycoupling/edmd/kernels.py, the cached code of core.py
     would still run the old kernels.  Keying the folder by a hash of all the
-    package's sources makes a stale cache impossible.  This is the one
+    package's modules that use numba makes a stale cache impossible.  This is the one
     import-time side effect of the package, and it must precede any jit.
     """
-    sources = sorted(Path(__file__).parent.rglob("*.py"))
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()[:16]
+    texts = [p.read_bytes() for p in sorted(Path(__file__).parent.rglob("*.py"))]
+    digest = hashlib.sha256(b"".join(t for t in texts if b"numba" in t)).hexdigest()[:16]
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return str(base / "pycoupling-numba" / digest)
 
