@@ -130,6 +130,19 @@ def cell_remove(S, head, ncx, i):
         S[n, PREV] = p
 
 
+@numba.njit(cache=True, inline="always")
+def neighbour_cell(IP, cx, cy, n):
+    """The n-th (0 to 8) of the 3 x 3 cells around cell (cx, cy), or -1 for
+    one beyond a non-periodic edge."""
+    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    yy = cy + n // 3 - 1
+    if IP[IP_PERIODIC_Y]:
+        yy %= ncy
+    elif yy < 0 or yy >= ncy:
+        return -1
+    return yy * ncx + (cx + n % 3 - 1) % ncx
+
+
 @numba.njit(cache=True)
 def cell_of(x, y, P, IP):
     ncx, ncy = IP[IP_NCX], IP[IP_NCY]
@@ -223,26 +236,21 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
     """Find grain i's earliest event from `now` and queue it.  With notify,
     also give each mobile neighbour k the contact with i when it comes before
     k's own queued event (i's trajectory has just changed)."""
-    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
-    periodic = IP[IP_PERIODIC_Y] != 0
     cx, cy = S[i, CX], S[i, CY]
     if is_static(S, i):
         if notify:
-            for dy in range(-1, 2):
-                yy = cy + dy
-                if periodic:
-                    yy %= ncy
-                elif yy < 0 or yy >= ncy:
+            for n in range(9):
+                c = neighbour_cell(IP, cx, cy, n)
+                if c < 0:
                     continue
-                for dx in range(-1, 2):
-                    k = head[yy * ncx + (cx + dx) % ncx]
-                    while k >= 0:
-                        if k != i and not is_static(S, k):
-                            tk = static_time(F, S, P, IP, k, i, now, EVT[k] - now)
-                            if now + tk < EVT[k]:
-                                set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + tk, EV_COLL,
-                                          i, S[i, COUNT])
-                        k = S[k, NEXT]
+                k = head[c]
+                while k >= 0:
+                    if k != i and not is_static(S, k):
+                        tk = static_time(F, S, P, IP, k, i, now, EVT[k] - now)
+                        if now + tk < EVT[k]:
+                            set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + tk, EV_COLL,
+                                      i, S[i, COUNT])
+                    k = S[k, NEXT]
         set_event(EVT, EVK, EVP, EVC, heap, hpos, i, INF, EV_NONE, -1, 0)
         return
     best, d = cell_time(F, S, P, IP, i, now)
@@ -263,30 +271,27 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
     for static_pass in range(2):
         if static_pass == 1 and not any_static:
             break
-        for dy in range(-1, 2):
-            yy = cy + dy
-            if periodic:
-                yy %= ncy
-            elif yy < 0 or yy >= ncy:
+        for n in range(9):
+            c = neighbour_cell(IP, cx, cy, n)
+            if c < 0:
                 continue
-            for dx in range(-1, 2):
-                k = head[yy * ncx + (cx + dx) % ncx]
-                while k >= 0:
-                    if k != i:
-                        if is_static(S, k):
-                            any_static = True
-                            if static_pass == 1:
-                                t = static_time(F, S, P, IP, i, k, now, best)
-                                if t < best:
-                                    best, kind, partner = t, EV_COLL, k
-                        elif static_pass == 0:
-                            t = mobile_time(F, S, P, IP, i, k, now)
-                            if notify and now + t < EVT[k]:
-                                set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + t, EV_COLL,
-                                          i, S[i, COUNT])
+            k = head[c]
+            while k >= 0:
+                if k != i:
+                    if is_static(S, k):
+                        any_static = True
+                        if static_pass == 1:
+                            t = static_time(F, S, P, IP, i, k, now, best)
                             if t < best:
                                 best, kind, partner = t, EV_COLL, k
-                    k = S[k, NEXT]
+                    elif static_pass == 0:
+                        t = mobile_time(F, S, P, IP, i, k, now)
+                        if notify and now + t < EVT[k]:
+                            set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + t, EV_COLL,
+                                      i, S[i, COUNT])
+                        if t < best:
+                            best, kind, partner = t, EV_COLL, k
+                k = S[k, NEXT]
     count = S[partner, COUNT] if kind == EV_COLL else 0
     set_event(EVT, EVK, EVP, EVC, heap, hpos, i, now + best, kind, partner, count)
 
@@ -313,8 +318,6 @@ def is_held(F, S, P, IP, head, j, now):
     contact (gap below HELD_GAP) that are static or slow (speed below
     sleep_velocity), whose contact normals have the upward direction inside
     their cone, so that frictionless contacts could carry j's weight."""
-    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
-    periodic = IP[IP_PERIODIC_Y] != 0
     g = P[P_G]
     vs2 = P[P_VSLEEP] * P[P_VSLEEP]
     cx, cy = S[j, CX], S[j, CY]
@@ -324,31 +327,28 @@ def is_held(F, S, P, IP, head, j, now):
     left = 2.0 * math.pi  # smallest normal angle in [pi/2, 3 pi/2)
     has_right = False
     has_left = False
-    for dy in range(-1, 2):
-        yy = cy + dy
-        if periodic:
-            yy %= ncy
-        elif yy < 0 or yy >= ncy:
+    for n in range(9):
+        c = neighbour_cell(IP, cx, cy, n)
+        if c < 0:
             continue
-        for dx in range(-1, 2):
-            k = head[yy * ncx + (cx + dx) % ncx]
-            while k >= 0:
-                if k != j:
-                    xk, yk, vxk, vyk = pos_at(F, S, k, now, g)
-                    rx = wrap(F[j, X] - xk, P[P_L])
-                    ry = F[j, Y] - yk
-                    dist = math.sqrt(rx * rx + ry * ry)
-                    if dist < F[j, A] + F[k, A] + HELD_GAP and vxk * vxk + vyk * vyk <= vs2:
-                        ang = math.atan2(ry, rx)
-                        if ang < -0.5 * math.pi:
-                            ang += 2.0 * math.pi
-                        if ang <= 0.5 * math.pi:
-                            has_right = True
-                            right = max(right, ang)
-                        if ang >= 0.5 * math.pi:
-                            has_left = True
-                            left = min(left, ang)
-                k = S[k, NEXT]
+        k = head[c]
+        while k >= 0:
+            if k != j:
+                xk, yk, vxk, vyk = pos_at(F, S, k, now, g)
+                rx = wrap(F[j, X] - xk, P[P_L])
+                ry = F[j, Y] - yk
+                dist = math.sqrt(rx * rx + ry * ry)
+                if dist < F[j, A] + F[k, A] + HELD_GAP and vxk * vxk + vyk * vyk <= vs2:
+                    ang = math.atan2(ry, rx)
+                    if ang < -0.5 * math.pi:
+                        ang += 2.0 * math.pi
+                    if ang <= 0.5 * math.pi:
+                        has_right = True
+                        right = max(right, ang)
+                    if ang >= 0.5 * math.pi:
+                        has_left = True
+                        left = min(left, ang)
+            k = S[k, NEXT]
     return has_right and has_left and left - right <= math.pi
 
 
@@ -599,33 +599,29 @@ def synchronise(F, S, now, g):
 @numba.njit(cache=True)
 def find_overlaps(F, S, P, IP, head, tol, now):
     """Number of pairs overlapping by more than tol at time `now`, and the worst."""
-    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
     periodic = IP[IP_PERIODIC_Y] != 0
     count = 0
     fi, fj = -1, -1
     worst = 0.0
     for i in range(F.shape[0]):
         cx, cy = S[i, CX], S[i, CY]
-        for dy in range(-1, 2):
-            yy = cy + dy
-            if periodic:
-                yy %= ncy
-            elif yy < 0 or yy >= ncy:
+        for n in range(9):
+            c = neighbour_cell(IP, cx, cy, n)
+            if c < 0:
                 continue
-            for dx in range(-1, 2):
-                k = head[yy * ncx + (cx + dx) % ncx]
-                while k >= 0:
-                    if k > i:
-                        xi, yi, _, _ = pos_at(F, S, i, now, P[P_G])
-                        xk, yk, _, _ = pos_at(F, S, k, now, P[P_G])
-                        rx = wrap(xi - xk, P[P_L])
-                        ry = yi - yk
-                        if periodic:
-                            ry = wrap(ry, P[P_H])
-                        ov = F[i, A] + F[k, A] - math.sqrt(rx * rx + ry * ry)
-                        if ov > tol:
-                            count += 1
-                            if ov > worst:
-                                worst, fi, fj = ov, i, k
-                    k = S[k, NEXT]
+            k = head[c]
+            while k >= 0:
+                if k > i:
+                    xi, yi, _, _ = pos_at(F, S, i, now, P[P_G])
+                    xk, yk, _, _ = pos_at(F, S, k, now, P[P_G])
+                    rx = wrap(xi - xk, P[P_L])
+                    ry = yi - yk
+                    if periodic:
+                        ry = wrap(ry, P[P_H])
+                    ov = F[i, A] + F[k, A] - math.sqrt(rx * rx + ry * ry)
+                    if ov > tol:
+                        count += 1
+                        if ov > worst:
+                            worst, fi, fj = ov, i, k
+                k = S[k, NEXT]
     return count, fi, fj, worst
