@@ -9,10 +9,15 @@ independent (the runs share their initial bed, which correlates them early
 and makes this conservative):  sigma_e = |Q / Q_ref| sqrt((s / Q)^2 +
 (s_ref / Q_ref)^2)  (s / Q read as s / |Q_ref| when Q = 0).
 
-A setting *does not change the answer* when |Q - Q_ref| <= AGREE_Z sigma of
-the difference, i.e. |e| <= AGREE_Z sigma_e.  A setting is *accurate to
-tol* when |e| <= tol; *shown* accurate when also |e| + AGREE_Z sigma_e <=
-tol (the error bar itself fits inside the tolerance).
+Replicas (the reference settings on other beds, role 'replica') measure
+the spread between runs that one run's error bar misses (slow bursts of
+transport in a small box): their root-mean-square relative error s_rep is
+added in quadrature, sigma_eff = sqrt(sigma_e^2 + s_rep^2) (s_rep = 0
+without replicas).  A setting *does not change the answer* when |e| <=
+AGREE_Z sigma_eff.  A setting is *accurate to tol* when |e| <= tol; *shown*
+accurate when also |e| + AGREE_Z sigma_eff <= tol (the error bar itself fits
+inside the tolerance).  Replicas are never candidates for the front or the
+cheapest settings: they are the reference's settings.
 """
 from __future__ import annotations
 
@@ -78,24 +83,38 @@ def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame
             cols[k].append(v)
     for k, v in cols.items():
         frame[k] = v
-    finite = np.isfinite(frame["rel_error"]) & np.isfinite(frame["rel_error_err"])
+    spread = {engine: replica_spread(g) for engine, g in frame.groupby("engine")}
+    frame["replica_spread"] = [spread[e] for e in frame["engine"]]
+    frame["rel_error_eff"] = np.hypot(frame["rel_error_err"],
+                                      np.nan_to_num(frame["replica_spread"]))
+    finite = np.isfinite(frame["rel_error"]) & np.isfinite(frame["rel_error_eff"])
     frame["agrees"] = [bool(abs(e) <= AGREE_Z * s) if f else None
-                       for e, s, f in zip(frame["rel_error"], frame["rel_error_err"], finite)]
-    frame["accurate"] = [bool(abs(e) <= tol) if math.isfinite(e) else None
-                         for e in frame["rel_error"]]
+                       for e, s, f in zip(frame["rel_error"], frame["rel_error_eff"], finite)]
+    frame["accurate"] = [bool(abs(e) <= tol) if math.isfinite(e) and role != "replica"
+                         else None for e, role in zip(frame["rel_error"], frame["role"])]
     frame["shown_accurate"] = [bool(abs(e) + AGREE_Z * s <= tol) if f else None
-                               for e, s, f in zip(frame["rel_error"], frame["rel_error_err"],
+                               for e, s, f in zip(frame["rel_error"], frame["rel_error_eff"],
                                                   finite)]
     frame["pareto"] = False
     for engine, g in frame.groupby("engine"):
+        g = g[g["role"] != "replica"]
         frame.loc[g.index, "pareto"] = pareto_front(g["wall_time_s"], g["rel_error"])
     return frame
+
+
+def replica_spread(table: pd.DataFrame) -> float:
+    """Root-mean-square relative error of the finished replicas (nan: none)."""
+    rep = table[(table["role"] == "replica") & np.isfinite(table["rel_error"])]
+    if not len(rep):
+        return math.nan
+    return float(np.sqrt(np.mean(np.square(rep["rel_error"].to_numpy(float)))))
 
 
 def cheapest_accurate(table: pd.DataFrame, engine: str) -> pd.Series | None:
     """The cheapest finished point of `engine` with accurate True (the
     reference counts), or None."""
-    g = table[(table["engine"] == engine) & (table["accurate"] == True)]  # noqa: E712
+    g = table[(table["engine"] == engine) & (table["accurate"] == True)  # noqa: E712
+              & (table["role"] != "replica")]
     g = g[np.isfinite(g["wall_time_s"])]
     if not len(g):
         return None
@@ -135,6 +154,11 @@ def engine_sentence(table: pd.DataFrame, engine: str, tol: float = TOLERANCE) ->
         parts.append(f"the cheapest settings within {tol:.0%} are {text}: "
                      f"{best['wall_time_s']:.3g} s, error {best['rel_error']:+.1%} "
                      f"+- {best['rel_error_err']:.1%}{shown}")
+    spread = replica_spread(g)
+    if math.isfinite(spread):
+        n_rep = int(((g["role"] == "replica") & np.isfinite(g["rel_error"])).sum())
+        parts.append(f"; the reference on {n_rep} other bed(s) differs by {spread:.1%} (rms), "
+                     "added to every error bar")
     same, differ = unchanged_settings(table, engine)
     parts.append("; settings that do not change the answer within "
                  f"{AGREE_Z:g} error bars: " + (", ".join(f"`{s}`" for s in same) or "none"))

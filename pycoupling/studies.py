@@ -24,7 +24,8 @@
 Overrides apply in the order common, profile, engine ([engine.NAME]), study
 set, study engine set, reference, then the point's own settings, then
 fluid.u_star.  An accuracy point is the reference with one `vary` setting (or
-one `variants` table) changed.  A stability point is the grid's (x, y); its
+one `variants` table) changed; `replicas = [2, 3]` adds the reference on the
+beds of those bed.seed values, whose spread shows the noise floor.  A stability point is the grid's (x, y); its
 reference run is the same point with the `reference` settings on top (for a
 grid of numerical settings only, one run; for a grid with a physical axis such
 as grains.restitution, one per value of that axis), against which its flux is
@@ -41,14 +42,26 @@ from .scene import SceneError, load_scene
 ACCURACY, STABILITY = "accuracy", "stability"
 STUDIES = (ACCURACY, STABILITY)
 #: studies whose failed runs are measured outcomes, not failures of the sweep
+#: (of the accuracy study, every run but the references: see expected_failures)
 EXPECTED_FAILURE_STUDIES = (STABILITY,)
+
+
+def expected_failures(spec) -> set[str]:
+    """Folder names of the runs whose failure is a measured outcome: every run
+    of the stability study, every accuracy point but the references."""
+    pts = study_points(spec)
+    refs = {p.folder for p in pts if p.study == ACCURACY and p.role == "reference"}
+    return {p.folder for p in pts if p.study in EXPECTED_FAILURE_STUDIES
+            or (p.study == ACCURACY and p.folder not in refs)}
 
 
 @dataclass(frozen=True)
 class StudyPoint:
     """One point of a study: its run and the run it is judged against.
 
-    role: 'reference' or 'point'; settings: the settings that differ from the
+    role: 'reference', 'point' or 'replica' (the accuracy reference on another
+    bed, bed.seed; the spread of replicas is what one run's error bar misses:
+    slow bursts of transport in a small box); settings: the settings that differ from the
     reference (accuracy) or the grid's (x, y) values (stability); label: those
     settings as text; folder, reference_folder: run folder names.
     """
@@ -170,10 +183,10 @@ def _accuracy_points(spec, table: dict) -> list[StudyPoint]:
     points = []
     for engine, t in _engine_tables(spec, ACCURACY, table).items():
         key = f"study.{ACCURACY}.{engine}"
-        extra = set(t) - {"reference", "vary", "variants", "set"}
+        extra = set(t) - {"reference", "vary", "variants", "set", "replicas"}
         if extra:
             raise _err()(f"{key}: unknown keys {sorted(extra)} (allowed: reference, vary, "
-                         "variants, set)")
+                         "variants, set, replicas)")
         reference = _flat(t.get("reference"), key + ".reference")
         base = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}), **common,
                 **_flat(t.get("set"), key + ".set"), **reference}
@@ -188,6 +201,19 @@ def _accuracy_points(spec, table: dict) -> list[StudyPoint]:
             raise _err()(f"{key}.variants = {variants!r}: a list of tables of settings")
         changes += [_flat(v, f"{key}.variants") for v in variants]
         seen = {ref_run.hash}  # a change to the reference's own value is the reference
+        replicas = t.get("replicas", [])
+        if not isinstance(replicas, list) or any(
+                not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in replicas):
+            raise _err()(f"{key}.replicas = {replicas!r}: a list of bed seeds (integers >= 0)")
+        for seed in replicas:  # the reference on other beds: the spread between runs
+            change = {"bed.seed": seed}
+            run = _make_run(spec, ACCURACY, prof, u, engine, {**base, **change},
+                            f"{key}, replica {seed}")
+            if run.hash in seen:
+                continue
+            seen.add(run.hash)
+            points.append(StudyPoint(ACCURACY, engine, "replica", change, _label(change),
+                                     run.folder_name, ref_folder, run=run))
         for change in changes:
             run = _make_run(spec, ACCURACY, prof, u, engine, {**base, **change},
                             f"{key}, {_label(change)}")

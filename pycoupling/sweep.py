@@ -32,8 +32,9 @@ cross-code table; each study's own section reads them.  Keys of a study table
 other than set and runs are left to that study's own code.  The studies
 ``[study.accuracy]`` (speed against accuracy) and ``[study.stability]``
 (where methods fail) are expanded by pycoupling.studies into runs of the
-same kind, per engine; failed runs of the stability study are its measured
-outcomes and do not make the sweep's exit status 1.
+same kind, per engine; failed runs of the stability study (and accuracy
+points other than the references) are measured outcomes and do not make the
+sweep's exit status 1.
 
 Overrides apply in the order common, profile, engine, then fluid.u_star.  Runs
 of the two engines whose scenes agree in everything the physics and the bed
@@ -482,8 +483,8 @@ def main(args) -> int:
     """`pycoupling sweep FILE --out OUT [--scheduler ADDR] [--workers N] [--retry-failed]`.
 
     Exit status 0 when every run of the plan has finished, 1 when some runs
-    failed (runs of the stability study excepted: their failures are its
-    measured outcomes) (the report is written either way), 2 for a bad sweep file.
+    failed (runs of the stability study and accuracy points excepted: their
+    failures are measured outcomes, pycoupling.studies.expected_failures) (the report is written either way), 2 for a bad sweep file.
     """
     try:
         spec = load_sweep(args.sweep_file)
@@ -509,13 +510,14 @@ def main(args) -> int:
         return 2
     failed = result.failed + result.kept_failed
     # a failed run of the stability study is a measured outcome (its report section)
-    from .studies import EXPECTED_FAILURE_STUDIES
-    expected = {r.folder_name for r in result.runs if r.study in EXPECTED_FAILURE_STUDIES}
+    from .studies import expected_failures
+    expected = expected_failures(spec)
     outcomes = [n for n in failed if n in expected]
     failed = [n for n in failed if n not in expected]
     print(f"sweep {spec.name}: {len(result.runs)} runs, {len(result.skipped)} already done, "
           f"{len(result.ran)} run now, {len(failed)} failed -> {result.report or out}"
-          + (f" ({len(outcomes)} stability-map runs failed as measured outcomes)"
+          + (f" ({len(outcomes)} runs of the accuracy and stability studies failed as "
+             "measured outcomes)"
              if outcomes else ""))
     for name in failed:
         print(f"  failed: {name}")

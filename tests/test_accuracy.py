@@ -155,3 +155,23 @@ def test_accuracy_study_expands_into_runs(tmp_path):
     path.write_text(STUDY.replace('profile = "log"\nu_star = 0.3', 'profile = "nope"\nu_star = 0.3'))
     with pytest.raises(SweepError, match="study.accuracy.profile"):
         plan(load_sweep(path))
+
+
+def test_replicas_widen_the_error_bars_and_are_never_the_answer():
+    rows = SYNTH[:3] + [
+        {"engine": "edmd", "role": "replica", "label": "bed.seed=2", "folder": "r2",
+         "state": "done", "wall_time_s": 5.0, "Q_s": 1.04, "Q_s_err": 0.01},
+        {"engine": "edmd", "role": "replica", "label": "bed.seed=3", "folder": "r3",
+         "state": "done", "wall_time_s": 5.0, "Q_s": 0.98, "Q_s_err": 0.01}]
+    table = accuracy_table(points(rows))
+    spread = math.sqrt((0.04 ** 2 + 0.02 ** 2) / 2)
+    assert table["replica_spread"].iloc[0] == pytest.approx(spread)
+    by = table.set_index("label")
+    # 3 % off: beyond 2 sigma_e (1.46 %) but within 2 sqrt(sigma_e^2 + spread^2)
+    assert by.loc["edmd.sleep=true", "agrees"]
+    assert by.loc["edmd.sleep=true", "rel_error_eff"] == pytest.approx(
+        math.hypot(by.loc["edmd.sleep=true", "rel_error_err"], spread))
+    # the cheap replicas are the reference's settings: not candidates
+    assert not table[table["role"] == "replica"]["pareto"].any()
+    assert cheapest_accurate(table, "edmd")["label"] == "edmd.sleep=true"
+    assert "2 other bed(s)" in engine_sentence(table, "edmd")

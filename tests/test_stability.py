@@ -95,6 +95,15 @@ grains.mass_model = "sphere"
 [profile.log]
 scene = "saltation-log"
 u_star = [0.2]
+[study.accuracy]
+profile = "log"
+u_star = 0.3
+[study.accuracy.edmd]
+reference = { "edmd.dt_drag" = 0.005 }
+vary = { "edmd.dt_drag" = [0.05] }
+[study.accuracy.liggghts]
+reference = { "liggghts.timestep_fraction" = 0.02 }
+vary = { "liggghts.timestep_fraction" = [0.05] }
 [study.stability]
 profile = "log"
 u_star = 0.3
@@ -111,7 +120,7 @@ reference = { "liggghts.timestep_fraction" = 0.02 }
 
 @pytest.mark.liggghts
 def test_tiny_stability_map_through_the_sweep(tmp_path):
-    """Measured, not assumed: edmd without TC at r = 0.3 collapses, LIGGGHTS at
+    """Tiny accuracy and stability studies through the sweep.  Measured, not assumed: edmd without TC at r = 0.3 collapses, LIGGGHTS at
     dt = t_c / 2 is refused; the sweep's exit status ignores these outcomes."""
     path = tmp_path / "tinymap.toml"
     path.write_text(TINY_MAP)
@@ -137,5 +146,10 @@ def test_tiny_stability_map_through_the_sweep(tmp_path):
     report = (out / "report.md").read_text()
     assert "## Where methods fail" in report and "figures/stability.png" in report
     assert (out / "figures" / "stability.png").stat().st_size > 0
+    # the accuracy section: every point finished, with an error against its reference
+    acc = pd.read_csv(out / "accuracy.csv")
+    assert len(acc) == 4 and (acc["state"] == "done").all()
+    assert acc["rel_error"].notna().all() and (acc["wall_time_s"] > 0).all()
+    assert "## Speed against accuracy" in report and "figures/accuracy.png" in report
     # the collapsed run is a measured outcome, not listed among the sweep's failures
     assert "failed as measured outcomes" in proc.stdout
