@@ -11,13 +11,17 @@ and makes this conservative):  sigma_e = |Q / Q_ref| sqrt((s / Q)^2 +
 
 Replicas (the reference settings on other beds, role 'replica') measure
 the spread between runs that one run's error bar misses (slow bursts of
-transport in a small box): their root-mean-square relative error s_rep is
-added in quadrature, sigma_eff = sqrt(sigma_e^2 + s_rep^2) (s_rep = 0
-without replicas).  A setting *does not change the answer* when |e| <=
-AGREE_Z sigma_eff.  A setting is *accurate to tol* when |e| <= tol; *shown*
-accurate when also |e| + AGREE_Z sigma_eff <= tol (the error bar itself fits
-inside the tolerance).  Replicas are never candidates for the front or the
-cheapest settings: they are the reference's settings.
+transport in a small box).  With replicas, the reference value is the mean
+of the reference run and its finished replicas, Q_ref = mean(q_k), with
+error max(s, rms own error) / sqrt(n), s their sample standard deviation; s
+is added in quadrature to every run's own error bar before propagating.
+Without replicas Q_ref is the reference run's Q_s and s = 0.
+
+A setting *does not change the answer* when |e| <= AGREE_Z sigma_e.  A
+setting is *accurate to tol* when |e| <= tol; *shown* accurate when also
+|e| + AGREE_Z sigma_e <= tol (the error bar itself fits inside the
+tolerance).  Replicas are never candidates for the front or the cheapest
+settings: they are the reference's settings.
 """
 from __future__ import annotations
 
@@ -55,45 +59,58 @@ def pareto_front(cost, error) -> np.ndarray:
     return front
 
 
-def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame:
-    """Add the error columns to a table of study points.
+def pooled_reference(table: pd.DataFrame) -> tuple[float, float, float]:
+    """(Q_ref, its error, s) from the finished reference and replica rows of one
+    engine: with two or more, their mean, s / sqrt(n) and the sample standard
+    deviation s of one run; with one, its Q_s, its error and s = 0; nan
+    without."""
+    rows = table[table["role"].isin(["reference", "replica"]) & (table["state"] == "done")]
+    q = rows["Q_s"].to_numpy(float)
+    q = q[np.isfinite(q)]
+    if len(q) == 0:
+        return math.nan, math.nan, math.nan
+    if len(q) == 1:
+        return float(q[0]), float(rows["Q_s_err"].iloc[0]), 0.0
+    spread = float(np.std(q, ddof=1))
+    own = float(np.sqrt(np.mean(np.square(rows["Q_s_err"].to_numpy(float)))))
+    return float(np.mean(q)), max(spread, own) / math.sqrt(len(q)), spread
 
-    points: engine, label, role ('reference' or 'point'), settings (JSON
-    text), folder, reference_folder, state, wall_time_s, Q_s, Q_s_err,
-    saturated.  Adds Q_ref, Q_ref_err, rel_error, rel_error_err, agrees,
-    accurate, shown_accurate and pareto (per engine, over finished points
-    with an error, the reference included at error 0 +- its own).
+
+def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame:
+    """Add the error columns to a table of study points (module notes).
+
+    points: engine, label, role ('reference', 'point' or 'replica'), folder,
+    state, wall_time_s, Q_s, Q_s_err (settings, saturated and others are
+    kept).  Adds Q_ref, Q_ref_err, run_spread (s), rel_error, rel_error_err,
+    agrees, accurate, shown_accurate and pareto (per engine, over finished
+    points and the reference; replicas are never candidates).
     """
     frame = points.copy().reset_index(drop=True)
-    by_folder = frame.drop_duplicates("folder").set_index("folder")
-    cols = {c: [] for c in ("Q_ref", "Q_ref_err", "rel_error", "rel_error_err")}
-    for _, r in frame.iterrows():
-        ref = by_folder.loc[r["reference_folder"]] if r["reference_folder"] in by_folder.index \
-            else None
-        q_ref = float(ref["Q_s"]) if ref is not None and ref["state"] == "done" else math.nan
-        q_ref_err = float(ref["Q_s_err"]) if ref is not None and ref["state"] == "done" \
-            else math.nan
-        if r["state"] == "done" and r["role"] == "reference":
-            rel, rel_err = 0.0, (q_ref_err / abs(q_ref) if q_ref else math.nan)
-        elif r["state"] == "done":
-            rel, rel_err = relative_error(float(r["Q_s"]), float(r["Q_s_err"]), q_ref, q_ref_err)
-        else:
-            rel, rel_err = math.nan, math.nan
-        for k, v in zip(cols, (q_ref, q_ref_err, rel, rel_err)):
-            cols[k].append(v)
-    for k, v in cols.items():
-        frame[k] = v
-    spread = {engine: replica_spread(g) for engine, g in frame.groupby("engine")}
-    frame["replica_spread"] = [spread[e] for e in frame["engine"]]
-    frame["rel_error_eff"] = np.hypot(frame["rel_error_err"],
-                                      np.nan_to_num(frame["replica_spread"]))
-    finite = np.isfinite(frame["rel_error"]) & np.isfinite(frame["rel_error_eff"])
+    for col in ("Q_ref", "Q_ref_err", "run_spread", "rel_error", "rel_error_err"):
+        frame[col] = math.nan
+    for engine, g in frame.groupby("engine"):
+        q_ref, q_ref_err, spread = pooled_reference(g)
+        frame.loc[g.index, "Q_ref"] = q_ref
+        frame.loc[g.index, "Q_ref_err"] = q_ref_err
+        frame.loc[g.index, "run_spread"] = spread
+        for i, r in g.iterrows():
+            if r["state"] != "done":
+                continue
+            q_err = math.hypot(float(r["Q_s_err"]), spread) if math.isfinite(spread) \
+                else math.nan
+            if r["role"] == "reference" and spread == 0.0:  # alone: it is Q_ref itself
+                rel, rel_err = 0.0, abs(q_ref_err / q_ref) if q_ref else math.nan
+            else:
+                rel, rel_err = relative_error(float(r["Q_s"]), q_err, q_ref, q_ref_err)
+            frame.loc[i, "rel_error"] = rel
+            frame.loc[i, "rel_error_err"] = rel_err
+    finite = np.isfinite(frame["rel_error"]) & np.isfinite(frame["rel_error_err"])
     frame["agrees"] = [bool(abs(e) <= AGREE_Z * s) if f else None
-                       for e, s, f in zip(frame["rel_error"], frame["rel_error_eff"], finite)]
+                       for e, s, f in zip(frame["rel_error"], frame["rel_error_err"], finite)]
     frame["accurate"] = [bool(abs(e) <= tol) if math.isfinite(e) and role != "replica"
                          else None for e, role in zip(frame["rel_error"], frame["role"])]
     frame["shown_accurate"] = [bool(abs(e) + AGREE_Z * s <= tol) if f else None
-                               for e, s, f in zip(frame["rel_error"], frame["rel_error_eff"],
+                               for e, s, f in zip(frame["rel_error"], frame["rel_error_err"],
                                                   finite)]
     frame["pareto"] = False
     for engine, g in frame.groupby("engine"):
@@ -103,11 +120,13 @@ def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame
 
 
 def replica_spread(table: pd.DataFrame) -> float:
-    """Root-mean-square relative error of the finished replicas (nan: none)."""
-    rep = table[(table["role"] == "replica") & np.isfinite(table["rel_error"])]
-    if not len(rep):
+    """Relative standard deviation of one run's Q_s, s / Q_ref, from the
+    reference and its replicas (nan: fewer than two finished)."""
+    rows = table[table["role"].isin(["reference", "replica"]) & (table["state"] == "done")]
+    if len(rows) < 2:
         return math.nan
-    return float(np.sqrt(np.mean(np.square(rep["rel_error"].to_numpy(float)))))
+    q_ref, _, spread = pooled_reference(table)
+    return spread / abs(q_ref) if q_ref else math.nan
 
 
 def cheapest_accurate(table: pd.DataFrame, engine: str) -> pd.Series | None:
@@ -141,8 +160,8 @@ def engine_sentence(table: pd.DataFrame, engine: str, tol: float = TOLERANCE) ->
         return f"{engine}: the reference run did not finish; nothing to compare with."
     r0 = ref.iloc[0]
     best = cheapest_accurate(table, engine)
-    parts = [f"**{engine}** (reference Q_s = {r0['Q_s']:.4g} +- {r0['Q_s_err']:.2g}, "
-             f"{r0['wall_time_s']:.3g} s):"]
+    parts = [f"**{engine}** (reference Q_s = {r0['Q_ref']:.4g} +- {r0['Q_ref_err']:.2g}, "
+             f"{r0['wall_time_s']:.3g} s a run):"]
     if best is None:
         parts.append(f"no setting is within {tol:.0%}")
     else:
@@ -157,8 +176,9 @@ def engine_sentence(table: pd.DataFrame, engine: str, tol: float = TOLERANCE) ->
     spread = replica_spread(g)
     if math.isfinite(spread):
         n_rep = int(((g["role"] == "replica") & np.isfinite(g["rel_error"])).sum())
-        parts.append(f"; the reference on {n_rep} other bed(s) differs by {spread:.1%} (rms), "
-                     "added to every error bar")
+        parts.append(f"; the reference settings on {n_rep + 1} beds scatter by {spread:.1%} "
+                     "(one run's standard deviation, added to every error bar; Q_ref is "
+                     "their mean)")
     same, differ = unchanged_settings(table, engine)
     parts.append("; settings that do not change the answer within "
                  f"{AGREE_Z:g} error bars: " + (", ".join(f"`{s}`" for s in same) or "none"))

@@ -20,8 +20,7 @@ CATEGORY_STYLE = {
 
 def accuracy_chart(table: pd.DataFrame, path: Path, tol: float = 0.05) -> Path:
     """Wall time against |relative error of Q_s| for every engine, one chart.
-    table: engine, label, role, wall_time_s, rel_error, rel_error_err (or
-    rel_error_eff, with the replicas' spread), pareto.
+    table: engine, label, role, wall_time_s, rel_error, rel_error_err, pareto.
     The Pareto front of each engine is joined by a line; the band |e| <= tol
     is shaded; the reference sits at its own relative error bar."""
     fig, ax = plt.subplots(figsize=(8.5, 5))
@@ -29,8 +28,7 @@ def accuracy_chart(table: pd.DataFrame, path: Path, tol: float = 0.05) -> Path:
     for engine, g in done.groupby("engine"):
         style = ENGINE_STYLE.get(engine, dict(marker="^", label=engine))
         color = style.get("color")
-        err = g["rel_error_eff"] if "rel_error_eff" in g else g["rel_error_err"]
-        ax.errorbar(g["wall_time_s"], g["rel_error"].abs(), yerr=err, ls="none",
+        ax.errorbar(g["wall_time_s"], g["rel_error"].abs(), yerr=g["rel_error_err"], ls="none",
                     capsize=3, marker=style["marker"], color=color, mfc="none",
                     label=style["label"])
         front = g[g["pareto"].astype(bool)].sort_values("wall_time_s")

@@ -87,22 +87,24 @@ def _accuracy_section(out: Path, frame: pd.DataFrame, fig_dir: Path) -> list[str
              "One setting (or one listed group) changed at a time from a converged reference "
              "run of each engine, same scene, bed and u*. Relative error e = Q_s / Q_s,ref - 1 "
              "with both error bars propagated; wall time from each run's summary.json. A "
-             f"setting does not change the answer when |e| <= {AGREE_Z:g} sigma_e (sigma_e "
-             "with the rms spread of the replicas, the reference on other beds, added in "
-             "quadrature); it is "
+             f"setting does not change the answer when |e| <= {AGREE_Z:g} sigma_e; it is "
              f"within {TOLERANCE:.0%} when |e| <= {TOLERANCE:.0%} (and *shown* so when "
              f"|e| + {AGREE_Z:g} sigma_e <= {TOLERANCE:.0%}). The Pareto front (no other "
-             "setting is both cheaper and more accurate) is joined by a line. Table: "
+             "setting is both cheaper and more accurate) is joined by a line. Replicas are the "
+             "reference settings on beds of other seeds: Q_ref is then the mean of the reference "
+             "and its replicas, and their scatter (one run's standard deviation) is added to "
+             "every run's error bar, since one run's autocorrelation error misses the slow "
+             "bursts of transport of a small box. Table: "
              "`accuracy.csv`.", ""]
     for engine in sorted(table["engine"].unique()):
         lines += ["- " + engine_sentence(table, engine)]
     lines += ["", _md_table(table.sort_values(["engine", "wall_time_s"]),
                             ["engine", "label", "role", "state", "wall_time_s", "Q_s",
-                             "Q_s_err", "saturated", "rel_error", "rel_error_err",
-                             "rel_error_eff", "agrees", "accurate", "pareto"],
+                             "Q_s_err", "saturated", "Q_ref", "rel_error", "rel_error_err",
+                             "agrees", "accurate", "pareto"],
                             ["engine", "settings", "role", "state", "wall s", "Q_s", "err",
-                             "saturated", "rel. error", "err", "err with replica spread",
-                             "same answer", "within 5%", "Pareto"]),
+                             "saturated", "Q_ref", "rel. error", "err", "same answer",
+                             "within 5%", "Pareto"]),
               f"![speed against accuracy]({chart.relative_to(out)})", ""]
     return lines
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from analysis.accuracy import (accuracy_table, cheapest_accurate, engine_sentence, pareto_front,
-                               relative_error, unchanged_settings)
+                               relative_error, replica_spread, unchanged_settings)
 
 
 def test_relative_error_propagates_both_error_bars():
@@ -157,21 +157,29 @@ def test_accuracy_study_expands_into_runs(tmp_path):
         plan(load_sweep(path))
 
 
-def test_replicas_widen_the_error_bars_and_are_never_the_answer():
+def test_replicas_give_the_reference_and_widen_the_error_bars():
     rows = SYNTH[:3] + [
         {"engine": "edmd", "role": "replica", "label": "bed.seed=2", "folder": "r2",
          "state": "done", "wall_time_s": 5.0, "Q_s": 1.04, "Q_s_err": 0.01},
         {"engine": "edmd", "role": "replica", "label": "bed.seed=3", "folder": "r3",
-         "state": "done", "wall_time_s": 5.0, "Q_s": 0.98, "Q_s_err": 0.01}]
+         "state": "done", "wall_time_s": 5.0, "Q_s": 0.96, "Q_s_err": 0.01}]
     table = accuracy_table(points(rows))
-    spread = math.sqrt((0.04 ** 2 + 0.02 ** 2) / 2)
-    assert table["replica_spread"].iloc[0] == pytest.approx(spread)
+    # reference 1.0 and replicas 1.04, 0.96: mean 1, s = 0.04, error 0.04 / sqrt(3)
+    assert table["Q_ref"].iloc[0] == pytest.approx(1.0)
+    assert table["run_spread"].iloc[0] == pytest.approx(0.04)
+    assert table["Q_ref_err"].iloc[0] == pytest.approx(0.04 / math.sqrt(3))
+    assert replica_spread(table) == pytest.approx(0.04)
     by = table.set_index("label")
-    # 3 % off: beyond 2 sigma_e (1.46 %) but within 2 sqrt(sigma_e^2 + spread^2)
+    # 3 % off: beyond 2 sigma of the runs' own errors, within 2 sigma with the scatter
+    e, s = by.loc["edmd.sleep=true", "rel_error"], by.loc["edmd.sleep=true", "rel_error_err"]
+    assert e == pytest.approx(0.03)
+    assert s == pytest.approx(1.03 * math.hypot(math.hypot(0.01, 0.04) / 1.03, 0.04 / math.sqrt(3)))
     assert by.loc["edmd.sleep=true", "agrees"]
-    assert by.loc["edmd.sleep=true", "rel_error_eff"] == pytest.approx(
-        math.hypot(by.loc["edmd.sleep=true", "rel_error_err"], spread))
+    assert by.loc["bed.seed=2", "rel_error"] == pytest.approx(0.04)
     # the cheap replicas are the reference's settings: not candidates
     assert not table[table["role"] == "replica"]["pareto"].any()
     assert cheapest_accurate(table, "edmd")["label"] == "edmd.sleep=true"
-    assert "2 other bed(s)" in engine_sentence(table, "edmd")
+    assert "on 3 beds scatter by 4.0%" in engine_sentence(table, "edmd")
+    # a lone reference is its own Q_ref, exactly
+    lone = accuracy_table(points(SYNTH[:2])).set_index("label")
+    assert lone.loc["reference", "rel_error"] == 0.0 and lone.loc["reference", "run_spread"] == 0.0
