@@ -149,7 +149,11 @@ def _stability_section(out: Path, frame: pd.DataFrame, runs: pd.DataFrame,
              f"overlap in its last snapshot (above {OVERLAP_LIMIT:g} d: 'large overlap') and "
              "by its Q_s against the reference settings at the same point ('wrong flux': "
              f"more than {WRONG_FLUX_Z:g} error bars of the difference and "
-             f"{WRONG_FLUX_FRACTION:.0%} apart). Table: `stability.csv`.", ""]
+             f"{WRONG_FLUX_FRACTION:.0%} apart). The flux criterion uses each run's own "
+             "error bar, which misses the scatter between runs on different beds (see the "
+             "replicas of the accuracy study): a 'wrong flux' close to the reference settings "
+             "may be that scatter; far from them (soft grains) it is not. Table: "
+             "`stability.csv`.", ""]
     pts = table[table["role"] == "point"]
     for engine, g in pts.groupby("engine"):
         counts = g["category"].value_counts()
