@@ -153,3 +153,20 @@ def test_tiny_stability_map_through_the_sweep(tmp_path):
     assert "## Speed against accuracy" in report and "figures/accuracy.png" in report
     # the collapsed run is a measured outcome, not listed among the sweep's failures
     assert "failed as measured outcomes" in proc.stdout
+
+
+def test_soft_grains_get_soft_particles_in_the_deck():
+    """LIGGGHTS refuses Y < 5 MPa in SI units without 'soft_particles yes'
+    (t_contact above about 0.022 t0 for 1 mm grains); the stability map needs them."""
+    from pycoupling.bed import build_bed
+    from pycoupling.liggghts.deck import SOFT_PARTICLES_PA, build_deck
+    from pycoupling.scene import load_scene
+
+    decks = {}
+    for t_contact in (0.01, 0.1):
+        scene = load_scene("saltation-log", {"box.width": 10.0, "bed.n_grains": 40,
+                                             "liggghts.t_contact": t_contact})
+        deck = build_deck(scene, build_bed(scene))
+        decks[t_contact] = (deck.meta["youngs_modulus_pa"], deck.files["in.liggghts"])
+    assert decks[0.01][0] > SOFT_PARTICLES_PA and "soft_particles" not in decks[0.01][1]
+    assert decks[0.1][0] < SOFT_PARTICLES_PA and "soft_particles  yes" in decks[0.1][1]
