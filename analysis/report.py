@@ -303,8 +303,16 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
               "## Runs", "",
               f"{len(table)} planned: {counts.get('done', 0)} finished, "
               f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing.", ""]
-    # failures of the stability study are its measured outcomes, listed in its section
-    failed = table[(table["state"] == "failed") & (table["study"] != "stability")]
+    # failures of the stability map and of accuracy points are measured outcomes,
+    # listed in their own sections (pycoupling.studies.expected_failures)
+    from pycoupling.studies import expected_failures
+    outcomes = expected_failures(spec) if spec is not None else set()
+    failed = table[(table["state"] == "failed") & (table["study"] != "stability")
+                   & ~table["folder"].isin(outcomes)]
+    n_outcomes = int((table["state"] == "failed").sum()) - len(failed)
+    if n_outcomes:
+        lines += [f"{n_outcomes} of the failed runs belong to the accuracy and stability "
+                  "studies: measured outcomes, listed in their sections.", ""]
     if len(failed):
         lines += ["Failed runs (reason; the run folder holds summary.json with the traceback, "
                   "sweep.log and the engine's own log):", ""]
