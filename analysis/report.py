@@ -30,7 +30,8 @@ from .fits import FORM_TEXT, FORMS, fit_flux_law
 from .saturation import detect_saturation
 
 REFERENCE_ALPHA = {"log": 2.0, "parabolic": 3.0}
-AGREEMENT_Z = 2.0  # the codes agree at a u* when |Q_e - Q_l| < 2 sigma of the difference
+AGREEMENT_Z = 2.0
+MIN_SATURATED_MOVING = 4  # saturated runs with transport needed to fit on them alone  # the codes agree at a u* when |Q_e - Q_l| < 2 sigma of the difference
 
 
 def _sha(path: Path) -> str:
@@ -102,11 +103,17 @@ def flux_laws(sat: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (engine, profile), g in sat[sat["state"] == "done"].groupby(["engine", "profile"]):
         use = g[g["saturated"]]
+        basis = "saturated runs"
+        if np.count_nonzero(use["Q_s"] > 0) < MIN_SATURATED_MOVING:
+            # too few saturated runs with transport: fit all finished runs' plateaus,
+            # marked as indicative (their error bars understate the unfinished transient)
+            use, basis = g, "all finished runs (indicative: not all saturated)"
         fluid_profile = g["fluid_profile"].iloc[0]
         for form in FORMS:
             fit = fit_flux_law(use["u_star"], use["Q_s"], use["Q_s_err"], form)
             row = {"engine": engine, "profile": profile, "fluid_profile": fluid_profile,
-                   "n_done": len(g), "n_saturated": len(use), **fit.as_row()}
+                   "n_done": len(g), "n_saturated": int(g["saturated"].sum()), "basis": basis,
+                   **fit.as_row()}
             ref = REFERENCE_ALPHA.get(fluid_profile)
             if form == "power" and ref is not None and fit.ok:
                 row["alpha_ref"] = ref
@@ -333,7 +340,9 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
                            ["engine", "profile", "u*", "Q_s", "err", "t_sat", "tau_int", "n_eff",
                             "saturated", "extra time", "why not"]))
     lines += ["## Flux laws", "",
-              "Weighted least squares on the saturated runs of each engine and profile; "
+              "Weighted least squares on the saturated runs of each engine and profile, "
+              f"or, where fewer than {MIN_SATURATED_MOVING} of them move, on all finished "
+              "runs (column `basis` of the table: such fits are indicative only); "
               "95 % confidence intervals in brackets (Wald, widened by the reduced chi^2 "
               "when above 1). The original study reports alpha = 2 (logarithmic) and "
               "alpha = 3 (parabolic). Table: `fluxlaws.csv`; delta AIC compares forms "
@@ -341,10 +350,10 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
     if len(laws):
         power = laws[laws["form"] == "power"]
         lines += ["### Free exponent: Q_s = A (u* - u_t)^alpha", "",
-                  "| engine | profile | points | u_t | alpha | study's alpha | in CI | "
-                  "corr(u_t, alpha) | chi2/dof |", "|---|---|---|---|---|---|---|---|---|"]
+                  "| engine | profile | basis | points | u_t | alpha | study's alpha | in CI | "
+                  "corr(u_t, alpha) | chi2/dof |", "|---|---|---|---|---|---|---|---|---|---|"]
         for _, r in power.iterrows():
-            lines.append(f"| {r['engine']} | {r['profile']} | {r['n_points']} | "
+            lines.append(f"| {r['engine']} | {r['profile']} | {r['basis']} | {r['n_points']} | "
                          f"{_value_ci(r, 'u_t')} | {_value_ci(r, 'alpha')} | "
                          f"{_fmt(r.get('alpha_ref'))} | {_fmt(r.get('alpha_ref_in_ci'))} | "
                          f"{_fmt(r.get('u_t_alpha_correlation'))} | {_fmt(r['reduced_chi2'])} |"

@@ -265,7 +265,7 @@ class Edmd:
     dt_drag: float = 0.01
     sleep: bool = True
     sleep_velocity: float = 0.02
-    sleep_time: float = 0.02
+    sleep_time: float = 0.1
     temperature: float = 1.0
     collapse_interval: float = 1e-7
 

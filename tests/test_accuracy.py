@@ -120,7 +120,7 @@ set = { "run.duration" = 3.0 }
 [study.accuracy.edmd]
 reference = { "edmd.dt_drag" = 0.005, "edmd.sleep" = false }
 vary = { "edmd.dt_drag" = [0.005, 0.05], "edmd.sleep" = [true] }
-variants = [{ "edmd.sleep" = true, "edmd.sleep_time" = 0.1 }]
+variants = [{ "edmd.sleep" = true, "edmd.sleep_time" = 0.02 }]
 [study.accuracy.liggghts]
 reference = { "liggghts.timestep_fraction" = 0.02 }
 vary = { "liggghts.t_contact" = [0.02] }
@@ -144,11 +144,11 @@ def test_accuracy_study_expands_into_runs(tmp_path):
     ref = next(p for p in pts if p.engine == "edmd" and p.role == "reference")
     assert ref.run.scene.edmd.dt_drag == 0.005 and ref.run.scene.edmd.sleep is False
     assert ref.run.scene.run.duration == 3.0 and ref.run.scene.fluid.u_star == 0.3
-    both = next(p for p in pts if p.label == "edmd.sleep=true, edmd.sleep_time=0.1")
-    assert both.run.scene.edmd.sleep and both.run.scene.edmd.sleep_time == 0.1
+    both = next(p for p in pts if p.label == "edmd.sleep=true, edmd.sleep_time=0.02")
+    assert both.run.scene.edmd.sleep and both.run.scene.edmd.sleep_time == 0.02
     assert both.run.scene.edmd.dt_drag == 0.005  # the rest from the reference
     assert both.reference_folder == ref.folder
-    assert json.loads(both.row()["settings"]) == {"edmd.sleep": True, "edmd.sleep_time": 0.1}
+    assert json.loads(both.row()["settings"]) == {"edmd.sleep": True, "edmd.sleep_time": 0.02}
     path.write_text(STUDY.replace('"edmd.sleep" = [true]', '"edmd.sleep" = true'))
     with pytest.raises(SweepError, match="vary.edmd.sleep"):
         plan(load_sweep(path))
