@@ -297,27 +297,26 @@ def overlaps(bed: Bed, tolerance: float = 1e-9, height: float = math.inf) -> lis
     dmax = float(np.max(bed.diameter))
     for a_idx in range(bed.n):
         i = order[a_idx]
-        for dx_shift in (0.0,):
-            # neighbours in x within dmax, with periodic wrap
-            lo = np.searchsorted(xs, xs[a_idx] - dmax - 1e-12)
-            hi = np.searchsorted(xs, xs[a_idx] + dmax + 1e-12)
-            cand = list(order[lo:hi])
-            if xs[a_idx] - dmax < 0:
-                cand += list(order[np.searchsorted(xs, xs[a_idx] - dmax + L):])
-            if xs[a_idx] + dmax > L:
-                cand += list(order[:np.searchsorted(xs, xs[a_idx] + dmax - L)])
-            for j in cand:
-                if j <= i:
-                    continue
-                dx = bed.x[i] - bed.x[j]
-                dx -= L * round(dx / L)
-                dy = bed.y[i] - bed.y[j]
-                if math.isfinite(height):
-                    dy -= height * round(dy / height)
-                s = 0.5 * (bed.diameter[i] + bed.diameter[j])
-                ov = s - math.hypot(dx, dy)
-                if ov > tolerance:
-                    out.append((int(i), int(j), float(ov)))
+        # neighbours in x within dmax, with periodic wrap
+        lo = np.searchsorted(xs, xs[a_idx] - dmax - 1e-12)
+        hi = np.searchsorted(xs, xs[a_idx] + dmax + 1e-12)
+        cand = list(order[lo:hi])
+        if xs[a_idx] - dmax < 0:
+            cand += list(order[np.searchsorted(xs, xs[a_idx] - dmax + L):])
+        if xs[a_idx] + dmax > L:
+            cand += list(order[:np.searchsorted(xs, xs[a_idx] + dmax - L)])
+        for j in cand:
+            if j <= i:
+                continue
+            dx = bed.x[i] - bed.x[j]
+            dx -= L * round(dx / L)
+            dy = bed.y[i] - bed.y[j]
+            if math.isfinite(height):
+                dy -= height * round(dy / height)
+            s = 0.5 * (bed.diameter[i] + bed.diameter[j])
+            ov = s - math.hypot(dx, dy)
+            if ov > tolerance:
+                out.append((int(i), int(j), float(ov)))
     return out
 
 

@@ -418,7 +418,6 @@ def mean_disk_area(grains: Grains) -> float:
     return math.pi / 4.0 * mean_d2
 
 
-_PARTS = {f.name: f.type for f in fields(Scene)}
 _CLASSES = {"grains": Grains, "box": Box, "bottom": Bottom, "bed": Bed, "fluid": Fluid,
             "run": Run, "edmd": Edmd, "liggghts": Liggghts}
 
@@ -448,11 +447,8 @@ def scene_from_dict(data: dict) -> Scene:
 
 def _coerce(key: str, value: Any, f: dataclasses.Field) -> Any:
     """Ints where a float is expected become floats; the string 'none' is None."""
-    default = f.default
     if isinstance(value, str) and value.lower() == "none" and "None" in str(f.type):
         return None
-    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
     if "float" in str(f.type) and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     return value

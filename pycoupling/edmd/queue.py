@@ -55,7 +55,3 @@ def heap_update(key, heap, pos, i):
     heap[k] = i
     pos[i] = k
 
-
-@numba.njit(cache=True)
-def heap_top(heap):
-    return heap[0]
