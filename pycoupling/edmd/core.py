@@ -53,7 +53,7 @@ NIP = 8
  C_BAD_I, C_BAD_J, C_LOGN, C_TC) = range(13)
 NC = 13
 # status codes
-ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_LOST, ST_STALL = 0, 1, 2, 3, 4
+ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_STALL = 0, 1, 2, 3
 # accumulators
 ACC_VIRIAL = 0
 # contacts of a sleeping grain count as supports up to this gap (d): above the
@@ -233,9 +233,13 @@ def mobile_time(F, S, P, IP, i, k, now):
 
 @numba.njit(cache=True)
 def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
-    """Find grain i's earliest event from `now` and queue it.  With notify,
-    also give each mobile neighbour k the contact with i when it comes before
-    k's own queued event (i's trajectory has just changed)."""
+    """Find grain i's earliest event from `now` and queue it.
+
+    A mobile grain holds its own earliest contact, so a neighbour need not be
+    told: whichever of the two pops first processes the pair, and the other's
+    stale event is re-predicted.  A static grain holds no events: with notify
+    (it has just fallen asleep) each mobile neighbour k gets the contact with
+    i when it comes before k's own queued event."""
     cx, cy = S[i, CX], S[i, CY]
     if is_static(S, i):
         if notify:
@@ -286,9 +290,6 @@ def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
                                 best, kind, partner = t, EV_COLL, k
                     elif static_pass == 0:
                         t = mobile_time(F, S, P, IP, i, k, now)
-                        if notify and now + t < EVT[k]:
-                            set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + t, EV_COLL,
-                                      i, S[i, COUNT])
                         if t < best:
                             best, kind, partner = t, EV_COLL, k
                 k = S[k, NEXT]
