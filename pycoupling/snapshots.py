@@ -2,7 +2,8 @@
 
 One unstructured-grid file per output time, DIR/snapshots/grains_NNNNNN.vtu,
 with the grains as vertex cells at z = 0 and point data: diameter, velocity
-(3-vector, z = 0), spin (omega_z), fixed (0/1).  The simulated times are in
+(3-vector, z = 0), spin (omega_z), fixed (0/1), asleep (0/1: a sleeping grain
+of the event-driven engine; always 0 for LIGGGHTS).  The simulated times are in
 a small index, DIR/snapshots/times.csv (index, t, file), appended as each
 file lands (VTU keeps no field data through meshio).  In ParaView: open the .vtu series, apply the 'Glyph'
 filter with a sphere glyph scaled by 'diameter'.
@@ -27,6 +28,7 @@ class Snapshot:
     omega: np.ndarray
     diameter: np.ndarray
     fixed: np.ndarray  # bool
+    asleep: np.ndarray | None = None  # bool; None: the engine has no sleeping grains
 
 
 def write_snapshot(folder: Path, index: int, snap: Snapshot) -> Path:
@@ -39,7 +41,9 @@ def write_snapshot(folder: Path, index: int, snap: Snapshot) -> Path:
                        point_data={"diameter": np.asarray(snap.diameter, float),
                                    "velocity": velocity,
                                    "spin": np.asarray(snap.omega, float),
-                                   "fixed": np.asarray(snap.fixed, np.int32)})
+                                   "fixed": np.asarray(snap.fixed, np.int32),
+                                   "asleep": (np.zeros(n, np.int32) if snap.asleep is None
+                                              else np.asarray(snap.asleep, np.int32))})
     path = folder / f"grains_{index:06d}.vtu"
     tmp = folder / f".grains_{index:06d}.tmp.vtu"
     meshio.write(tmp, mesh, binary=True)
@@ -55,7 +59,8 @@ def read_snapshot(path: Path, t: float = float("nan")) -> Snapshot:
     return Snapshot(t, mesh.points[:, 0].copy(), mesh.points[:, 1].copy(),
                     pd_["velocity"][:, 0].copy(), pd_["velocity"][:, 1].copy(),
                     np.ravel(pd_["spin"]).copy(), np.ravel(pd_["diameter"]).copy(),
-                    np.ravel(pd_["fixed"]).astype(bool))
+                    np.ravel(pd_["fixed"]).astype(bool),
+                    np.ravel(pd_["asleep"]).astype(bool) if "asleep" in pd_ else None)
 
 
 def read_snapshots(run_dir: Path) -> list[Snapshot]:

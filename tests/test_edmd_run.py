@@ -33,7 +33,11 @@ def test_saltation_run_writes_summary_timeseries_and_snapshots(tmp_path):
     assert [round(sn.t, 9) for sn in snaps] == [0.0, 2.0, 4.0]
     mesh = meshio.read(sorted((out / "snapshots").glob("*.vtu"))[-1])
     assert len(mesh.points) == s["n_grains"] + s["n_fixed"]
-    assert {"diameter", "velocity", "spin", "fixed"} <= set(mesh.point_data)
+    assert {"diameter", "velocity", "spin", "fixed", "asleep"} <= set(mesh.point_data)
+    # a sleeping grain is at rest, exactly
+    for sn in snaps:
+        assert np.all(sn.vx[sn.asleep] == 0.0) and np.all(sn.vy[sn.asleep] == 0.0)
+    assert any(sn.asleep.any() for sn in snaps)  # the deep bed starts asleep
     # the flux of the snapshot agrees with the time series at the same time
     last = snaps[-1]
     mob = ~last.fixed

@@ -248,7 +248,7 @@ class Simulation:
     def snapshot(self) -> Snapshot:
         x, y, vx, vy = self.state()
         return Snapshot(self.time, x, y, vx, vy, self.F[:, c.W].copy(), 2 * self.F[:, c.A],
-                        ~self.mobile)
+                        ~self.mobile, self.S[:, c.ASLEEP] != 0)
 
     @property
     def event_log(self) -> np.ndarray:
