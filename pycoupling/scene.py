@@ -250,10 +250,14 @@ class Edmd:
 
     tc: the TC model's duration (Luding & McNamara 1998): a collision within tc
     of either grain's previous one is elastic; 0 switches the model off.
+    elastic_speed: collisions whose normal impact speed is below this are
+    elastic and smooth, as the TC model makes them (0 switches it off).
     dt_drag: interval of the drag's velocity updates.
-    sleep: put grains at rest to sleep (criterion in
-    pycoupling.edmd.core.drag_and_sleep): a grain whose speed stayed below
-    sleep_velocity for sleep_time t0 while touching static grains.
+    sleep: put grains at rest to sleep (pycoupling.edmd.core): a grain held by
+    its static supports against its load (gravity and the drag at rest) falls
+    asleep when it is slow (speed and rim speed below sleep_velocity) or when
+    its kinetic energy is below sleep_margin times the energy it needs to
+    climb out of its pocket; it wakes when a hit would give it that energy.
     temperature: initial kinetic temperature of a gas (k T / m, in g d).
     collapse_interval: inelastic collapse is declared at a dissipative
     collision less than collapse_interval t0 after the grain's previous one
@@ -262,10 +266,11 @@ class Edmd:
     tc > collapse_interval such collisions are elastic and never flagged).
     """
     tc: float = 1e-4
+    elastic_speed: float = 0.0
     dt_drag: float = 0.01
     sleep: bool = True
     sleep_velocity: float = 0.02
-    sleep_time: float = 0.1
+    sleep_margin: float = 0.5
     temperature: float = 1.0
     collapse_interval: float = 1e-7
 
@@ -275,7 +280,11 @@ class Edmd:
                self.dt_drag, "a number in [1e-6, 1] t0")
         _check(isinstance(self.sleep, bool), "edmd.sleep", self.sleep, "true or false")
         _positive("edmd.sleep_velocity", self.sleep_velocity)
-        _positive("edmd.sleep_time", self.sleep_time)
+        _check(_is_number(self.elastic_speed) and 0.0 <= self.elastic_speed <= 0.1,
+               "edmd.elastic_speed", self.elastic_speed, "a number in [0, 0.1] sqrt(g d)")
+        _check(_is_number(self.sleep_margin) and 0.0 <= self.sleep_margin <= 1.0,
+               "edmd.sleep_margin", self.sleep_margin,
+               "a number in [0, 1] (a fraction of the escape energy)")
         _non_negative("edmd.temperature", self.temperature)
         _check(_is_number(self.collapse_interval) and 0 < self.collapse_interval < 1e-3,
                "edmd.collapse_interval", self.collapse_interval, "a number in (0, 1e-3) t0")

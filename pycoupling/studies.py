@@ -9,7 +9,7 @@
     [study.accuracy.edmd]
     reference = { "edmd.dt_drag" = 0.005, "edmd.sleep" = false }   # converged
     vary = { "edmd.dt_drag" = [0.02, 0.05], "edmd.sleep" = [true] }
-    variants = [{ "edmd.sleep" = true, "edmd.sleep_time" = 0.1 }]  # several at once
+    variants = [{ "edmd.sleep" = true, "edmd.sleep_margin" = 0.25 }]  # several at once
 
     [study.stability]            # a 2D grid per engine: where methods fail
     profile = "log"

@@ -120,7 +120,7 @@ set = { "run.duration" = 3.0 }
 [study.accuracy.edmd]
 reference = { "edmd.dt_drag" = 0.005, "edmd.sleep" = false }
 vary = { "edmd.dt_drag" = [0.005, 0.05], "edmd.sleep" = [true] }
-variants = [{ "edmd.sleep" = true, "edmd.sleep_time" = 0.02 }]
+variants = [{ "edmd.sleep" = true, "edmd.sleep_margin" = 0.25 }]
 [study.accuracy.liggghts]
 reference = { "liggghts.timestep_fraction" = 0.02 }
 vary = { "liggghts.t_contact" = [0.02] }
@@ -136,7 +136,7 @@ def test_accuracy_study_expands_into_runs(tmp_path):
     spec = load_sweep(path)
     runs = plan(spec)
     acc = [r for r in runs if r.study == "accuracy"]
-    # edmd: reference + dt_drag 0.05 + sleep + sleep/sleep_time (dt_drag 0.005 is the
+    # edmd: reference + dt_drag 0.05 + sleep + sleep/sleep_margin (dt_drag 0.005 is the
     # reference itself); liggghts: reference + t_contact
     assert len(acc) == 6
     assert all(r.folder_name.startswith("accuracy-") for r in acc)
@@ -144,11 +144,11 @@ def test_accuracy_study_expands_into_runs(tmp_path):
     ref = next(p for p in pts if p.engine == "edmd" and p.role == "reference")
     assert ref.run.scene.edmd.dt_drag == 0.005 and ref.run.scene.edmd.sleep is False
     assert ref.run.scene.run.duration == 3.0 and ref.run.scene.fluid.u_star == 0.3
-    both = next(p for p in pts if p.label == "edmd.sleep=true, edmd.sleep_time=0.02")
-    assert both.run.scene.edmd.sleep and both.run.scene.edmd.sleep_time == 0.02
+    both = next(p for p in pts if p.label == "edmd.sleep=true, edmd.sleep_margin=0.25")
+    assert both.run.scene.edmd.sleep and both.run.scene.edmd.sleep_margin == 0.25
     assert both.run.scene.edmd.dt_drag == 0.005  # the rest from the reference
     assert both.reference_folder == ref.folder
-    assert json.loads(both.row()["settings"]) == {"edmd.sleep": True, "edmd.sleep_time": 0.02}
+    assert json.loads(both.row()["settings"]) == {"edmd.sleep": True, "edmd.sleep_margin": 0.25}
     path.write_text(STUDY.replace('"edmd.sleep" = [true]', '"edmd.sleep" = true'))
     with pytest.raises(SweepError, match="vary.edmd.sleep"):
         plan(load_sweep(path))

@@ -115,7 +115,7 @@ def test_held_grain_reaches_fluid_velocity(profile, law):
     else:
         expected = u - u / (1 + u * t / scene.fluid.tau)
     assert vx == pytest.approx(expected, rel=1e-10)
-    assert sim.F[0, c.Y] == h
+    assert sim.arr.y[0] == h
     if law == "linear":
         assert vx == pytest.approx(u, rel=1e-8)  # exp(-20) of the initial slip left
     else:

@@ -1,17 +1,14 @@
 """The scheduler of the event-driven engine (numba): cells, predictions,
 event processing, the drag's velocity updates, sleeping grains.
 
-State lives in a few arrays, owned by pycoupling.edmd.engine.Simulation:
-  F[i, col]  floats: position, velocity, spin at the grain's own time T,
-             radius, inverse mass, TC and sleep bookkeeping (columns below)
-  S[i, col]  ints: fixed / asleep flags, collision counter, cell, links
-  event arrays EVT (time), EVK (kind), EVP (partner or direction), EVC
-             (the partner's collision counter when the event was predicted:
-             a different counter now means the event is stale)
-  heap, hpos: the queue (pycoupling.edmd.queue)
-  head:      first grain of each cell (doubly linked lists through S)
-  P, IP:     float and int parameters; CNT: counters and status; ACC:
-             accumulators (collision virial); LOG: the event log (tests)
+All state lives in one ``State`` (a NamedTuple of arrays, built by
+pycoupling.edmd.engine.Simulation), with the scene's numbers in its
+``Params``.  Per grain: position, velocity and spin at the grain's own time
+``t``, radius, mass, the TC bookkeeping, the sleep barrier, the cell links;
+per grain too its one queued event (``ev_*``, in the heap of
+pycoupling.edmd.queue).  An event names a partner and the partner's
+``count`` when it was predicted: a different count now means the event is
+stale.
 
 Times: one global clock in double precision and a local time per grain
 (Lubachevsky's lazy update): a grain's state is moved forward only when it
@@ -19,7 +16,22 @@ takes part in an event.  Over 1e6 t0 the clock's resolution is 1e-10 t0,
 well below t_c = 1e-4 t0, so no re-zeroing of the clock is needed.
 
 Static grains (fixed, or asleep) never move and have no events of their
-own; mobile grains predict their contacts with them.
+own; mobile grains predict their contacts with them.  Only the awake mobile
+grains are visited at a drag update (``awake``, a list kept as grains fall
+asleep and wake), so the cost of a resting bed is its memory, not its time.
+
+Sleeping (edmd.sleep).  A grain is *held* when its load (gravity plus the
+drag it would feel at rest, ``load_at``) lies in the cone of the contact
+normals of its supports: static grains (or grains falling asleep with it)
+within CONTACT_GAP.  Its *barrier* is the energy per unit mass it needs to
+climb out of that pocket over either of the two supports that bracket the
+load (``pocket``).  At a drag update an awake grain falls asleep when it is
+held and either slow (speed and rim speed below sleep_velocity: slow grains
+holding each other fall asleep together) or trapped (kinetic energy below
+sleep_margin times its barrier).  A sleeping grain is an infinite mass and
+feels no drag.  It wakes when a hit would give it, as a free grain, at least
+its barrier (never less than sleep_velocity^2 / 2), or when a neighbour that
+held it wakes (``wake``: a cascade through the grains that lose their hold).
 """
 from __future__ import annotations
 
@@ -27,46 +39,99 @@ import math
 
 import numba
 import numpy as np
+from numba.core import types
+from numba.experimental import structref
 
 from ..fluid import profile_value, relax_velocity
-from .kernels import INF, collide, fall_time, free_pair_time, rise_time, static_pair_time
+from .kernels import INF, collide, escape_energy, fall_time, free_pair_time, rise_time, \
+    static_pair_time
 from .queue import heap_update
 
-# float columns
-X, Y, VX, VY, W, T, A, INVM, M, TLAST, SLOW, TSTATIC = range(12)
-NF = 12
-# int columns
-FIXED, ASLEEP, COUNT, CX, CY, NEXT, PREV, SHORT = range(8)
-NS = 8
 # event kinds
 EV_NONE, EV_COLL, EV_CELL, EV_LID = 0, 1, 2, 3
-# float parameters
-(P_L, P_H, P_G, P_R, P_MU, P_BETA0, P_Q, P_TC, P_YMIN, P_CSX, P_CSY, P_COLLAPSE,
- P_VSLEEP, P_TSLEEP, P_LID, P_USTAR, P_KAPPA, P_H0, P_DELTA, P_TAU, P_YS,
- P_OVERLAP_TOL) = range(22)
-NP = 22
-# int parameters
-IP_NCX, IP_NCY, IP_PERIODIC_Y, IP_LID, IP_SLEEP, IP_LOG, IP_PROFILE, IP_DRAG_LAW = range(8)
-NIP = 8
-# counters
+# counters (State.cnt)
 (C_PAIR, C_STATIC, C_CELL, C_LIDHIT, C_STALE, C_WAKE, C_SLEEP, C_DRAG, C_STATUS,
- C_BAD_I, C_BAD_J, C_LOGN, C_TC) = range(13)
-NC = 13
+ C_BAD_I, C_BAD_J, C_LOGN, C_TC, C_SOFT, C_NAWAKE) = range(15)
+NC = 15
 # status codes
 ST_OK, ST_COLLAPSE, ST_OVERLAP, ST_STALL = 0, 1, 2, 3
-# accumulators
-ACC_VIRIAL = 0
-# contacts of a sleeping grain count as supports up to this gap (d): above the
-# 1e-3 d that the engine opens in a deposited bed (engine.BED_LIFT)
-HELD_GAP = 5e-3
+# State.asleep: awake, asleep, being woken (counts as static for the
+# predictions, but holds nobody)
+AWAKE, ASLEEP, WAKING = 0, 1, 2
+# A support counts for a sleeping grain up to this gap (d): above the 1e-3 d
+# that the engine opens in a deposited bed (engine.BED_LIFT)
+CONTACT_GAP = 2e-3
 # collisions of one grain in a row, each within collapse_interval of the last,
 # after which an elastic (TC) sequence counts as a stalled clock
 STALL_COLLISIONS = 2000
 
 
+# The state, one numba structure (a StructRef, passed by reference) with named
+# fields: per-grain arrays, the queue, scratch lists, counters and the scene's
+# numbers.  Python keeps its own references to the same arrays (engine.py).
+GRAIN_FLOATS = (
+    "x", "y", "vx", "vy",  # position and velocity at the grain's own time t
+    "w",                   # spin
+    "t",                   # the grain's own time
+    "a", "m", "inv_m",     # radius, mass, inverse mass (0 for a static grain)
+    "t_last",              # time of its last collision (TC model)
+    "barrier",             # energy per unit mass that wakes it (asleep)
+    "energy",              # scratch: kinetic energy per unit mass (sleep test)
+    "ev_t",                # time of its queued event
+)
+GRAIN_INTS = (
+    "fixed", "asleep",     # asleep: AWAKE, ASLEEP or WAKING
+    "count",               # changes of the grain's motion (events' validity)
+    "short",               # collisions in a row within collapse_interval
+    "cx", "cy", "nxt", "prv",  # cell and its doubly linked list
+    "mark",                # scratch flag of the sleep test
+    "awake_pos",           # its place in `awake`, or -1
+    "ev_kind", "ev_partner", "ev_count",  # its queued event: kind, partner, the
+                                          # partner's count when predicted
+    "heap", "hpos",        # the queue (pycoupling.edmd.queue)
+    "stack",               # scratch list
+)
+OTHER_ARRAYS = (
+    "awake",               # the awake mobile grains (the first cnt[C_NAWAKE])
+    "work",                # scratch list, 2 n
+    "head",                # first grain of each cell
+    "cnt",                 # counters (C_*)
+    "acc",                 # [collision virial]
+    "log",                 # the first events (time, i, j, kind), for tests
+    "fl",                  # [bed surface height y_s], changed by re-measuring
+)
+PARAMS = (
+    "L", "H", "g",         # box width, box height (periodic y) or 0, gravity
+    "r", "mu", "beta0", "q",  # restitution, friction, max tangential restitution,
+                              # inertia factor I = q m a^2
+    "tc",                  # TC model: elastic within tc of a grain's last collision
+    "elastic_speed",       # elastic (and smooth) below this normal impact speed
+    "collapse",            # collapse_interval
+    "v_sleep", "sleep_margin",
+    "ymin", "csx", "csy", "ncx", "ncy",  # the cell grid
+    "periodic_y", "has_lid", "lid", "sleep", "logging",
+    "profile", "drag_law", "u_star", "kappa", "h0", "delta", "tau",  # the fluid
+    "overlap_tol",
+)
+FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
+
+
+@structref.register
+class StateType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class State(structref.StructRefProxy):
+    """The event-driven engine's state (fields: FIELDS, in that order)."""
+
+
+structref.define_proxy(State, StateType, list(FIELDS))
+
+
 @numba.njit(cache=True, inline="always")
-def is_static(S, i):
-    return S[i, FIXED] != 0 or S[i, ASLEEP] != 0
+def is_static(st, i):
+    return st.fixed[i] != 0 or st.asleep[i] != AWAKE
 
 
 @numba.njit(cache=True, inline="always")
@@ -75,25 +140,37 @@ def wrap(d, L):
 
 
 @numba.njit(cache=True, inline="always")
-def pos_at(F, S, i, t, g):
+def pos_at(st, i, t):
     """(x, y, vx, vy) of grain i at time t, without moving it."""
-    if is_static(S, i):
-        return F[i, X], F[i, Y], 0.0, 0.0
-    dt = t - F[i, T]
-    return (F[i, X] + F[i, VX] * dt, F[i, Y] + F[i, VY] * dt - 0.5 * g * dt * dt,
-            F[i, VX], F[i, VY] - g * dt)
+    if is_static(st, i):
+        return st.x[i], st.y[i], 0.0, 0.0
+    g = st.g
+    dt = t - st.t[i]
+    return (st.x[i] + st.vx[i] * dt, st.y[i] + st.vy[i] * dt - 0.5 * g * dt * dt,
+            st.vx[i], st.vy[i] - g * dt)
 
 
 @numba.njit(cache=True, inline="always")
-def advance(F, S, i, t, g):
-    if is_static(S, i):
+def advance(st, i, t):
+    if is_static(st, i):
         return
-    dt = t - F[i, T]
+    dt = t - st.t[i]
     if dt != 0.0:
-        F[i, X] += F[i, VX] * dt
-        F[i, Y] += F[i, VY] * dt - 0.5 * g * dt * dt
-        F[i, VY] -= g * dt
-    F[i, T] = t
+        g = st.g
+        st.x[i] += st.vx[i] * dt
+        st.y[i] += st.vy[i] * dt - 0.5 * g * dt * dt
+        st.vy[i] -= g * dt
+    st.t[i] = t
+
+
+@numba.njit(cache=True, inline="always")
+def separation(st, i, j, xi, yi, xj, yj):
+    """The periodic image of r_i - r_j."""
+    rx = wrap(xi - xj, st.L)
+    ry = yi - yj
+    if st.periodic_y:
+        ry = wrap(ry, st.H)
+    return rx, ry
 
 
 @numba.njit(cache=True, inline="always")
@@ -107,36 +184,36 @@ def last_time_above(y, vy, g, level):
 
 # -- cells ---------------------------------------------------------------------
 @numba.njit(cache=True)
-def cell_insert(S, head, ncx, i, cx, cy):
-    c = cy * ncx + cx
-    S[i, CX] = cx
-    S[i, CY] = cy
-    S[i, PREV] = -1
-    S[i, NEXT] = head[c]
-    if head[c] >= 0:
-        S[head[c], PREV] = i
-    head[c] = i
+def cell_insert(st, i, cx, cy):
+    c = cy * st.ncx + cx
+    st.cx[i] = cx
+    st.cy[i] = cy
+    st.prv[i] = -1
+    st.nxt[i] = st.head[c]
+    if st.head[c] >= 0:
+        st.prv[st.head[c]] = i
+    st.head[c] = i
 
 
 @numba.njit(cache=True)
-def cell_remove(S, head, ncx, i):
-    c = S[i, CY] * ncx + S[i, CX]
-    p, n = S[i, PREV], S[i, NEXT]
+def cell_remove(st, i):
+    c = st.cy[i] * st.ncx + st.cx[i]
+    p, n = st.prv[i], st.nxt[i]
     if p >= 0:
-        S[p, NEXT] = n
+        st.nxt[p] = n
     else:
-        head[c] = n
+        st.head[c] = n
     if n >= 0:
-        S[n, PREV] = p
+        st.prv[n] = p
 
 
 @numba.njit(cache=True, inline="always")
-def neighbour_cell(IP, cx, cy, n):
+def neighbour_cell(st, cx, cy, n):
     """The n-th (0 to 8) of the 3 x 3 cells around cell (cx, cy), or -1 for
     one beyond a non-periodic edge."""
-    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
+    ncx, ncy = st.ncx, st.ncy
     yy = cy + n // 3 - 1
-    if IP[IP_PERIODIC_Y]:
+    if st.periodic_y:
         yy %= ncy
     elif yy < 0 or yy >= ncy:
         return -1
@@ -144,43 +221,40 @@ def neighbour_cell(IP, cx, cy, n):
 
 
 @numba.njit(cache=True)
-def cell_of(x, y, P, IP):
-    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
-    cx = int(math.floor(x / P[P_CSX]))
-    cx = min(max(cx, 0), ncx - 1)
-    cy = int(math.floor((y - P[P_YMIN]) / P[P_CSY]))
-    if IP[IP_PERIODIC_Y]:
-        cy = cy % ncy
+def cell_of(st, x, y):
+    cx = int(math.floor(x / st.csx))
+    cx = min(max(cx, 0), st.ncx - 1)
+    cy = int(math.floor((y - st.ymin) / st.csy))
+    if st.periodic_y:
+        cy = cy % st.ncy
     else:
-        cy = min(max(cy, 0), ncy - 1)
+        cy = min(max(cy, 0), st.ncy - 1)
     return cx, cy
 
 
 @numba.njit(cache=True)
-def cell_time(F, S, P, IP, i, now):
+def cell_time(st, i, now):
     """Time from `now` until grain i leaves its cell, and the direction
     (0: -x, 1: +x, 2: -y, 3: +y).  The bottom and top rows of a bed's grid
     are open downwards and upwards."""
-    g = P[P_G]
-    x, y, vx, vy = pos_at(F, S, i, now, g)
-    cx, cy = S[i, CX], S[i, CY]
+    g = st.g
+    x, y, vx, vy = pos_at(st, i, now)
+    cx, cy = st.cx[i], st.cy[i]
     best = INF
     d = -1
     if vx > 0.0:
-        t = ((cx + 1) * P[P_CSX] - x) / vx
+        t = ((cx + 1) * st.csx - x) / vx
         best, d = max(t, 0.0), 1
     elif vx < 0.0:
-        t = (cx * P[P_CSX] - x) / vx
+        t = (cx * st.csx - x) / vx
         best, d = max(t, 0.0), 0
-    ncy = IP[IP_NCY]
-    periodic = IP[IP_PERIODIC_Y] != 0
-    lo = P[P_YMIN] + cy * P[P_CSY]
-    hi = lo + P[P_CSY]
-    if periodic or cy < ncy - 1:
+    lo = st.ymin + cy * st.csy
+    hi = lo + st.csy
+    if st.periodic_y or cy < st.ncy - 1:
         t = rise_time(min(y, hi), vy, g, hi)
         if t < best:
             best, d = t, 3
-    if periodic or cy > 0:
+    if st.periodic_y or cy > 0:
         t = fall_time(max(y, lo), vy, g, lo)
         if t < best:
             best, d = t, 2
@@ -189,26 +263,23 @@ def cell_time(F, S, P, IP, i, now):
 
 # -- predictions -------------------------------------------------------------------
 @numba.njit(cache=True)
-def set_event(EVT, EVK, EVP, EVC, heap, hpos, i, t, kind, partner, count):
-    EVT[i] = t
-    EVK[i] = kind
-    EVP[i] = partner
-    EVC[i] = count
-    heap_update(EVT, heap, hpos, i)
+def set_event(st, i, t, kind, partner, count):
+    st.ev_t[i] = t
+    st.ev_kind[i] = kind
+    st.ev_partner[i] = partner
+    st.ev_count[i] = count
+    heap_update(st.ev_t, st.heap, st.hpos, i)
 
 
 @numba.njit(cache=True)
-def static_time(F, S, P, IP, i, k, now, horizon):
+def static_time(st, i, k, now, horizon):
     """Contact time of mobile i with static k, searched up to `horizon`."""
-    g = P[P_G]
-    xi, yi, vxi, vyi = pos_at(F, S, i, now, g)
-    rx = wrap(xi - F[k, X], P[P_L])
-    ry = yi - F[k, Y]
-    if IP[IP_PERIODIC_Y]:
-        ry = wrap(ry, P[P_H])
-    sigma = F[i, A] + F[k, A]
+    g = st.g
+    xi, yi, vxi, vyi = pos_at(st, i, now)
+    rx, ry = separation(st, i, k, xi, yi, st.x[k], st.y[k])
+    sigma = st.a[i] + st.a[k]
     if g > 0.0:
-        h = last_time_above(yi, vyi, g, F[k, Y] - sigma)
+        h = last_time_above(yi, vyi, g, st.y[k] - sigma)
         if h < 0.0:
             return INF
         horizon = min(horizon, h)
@@ -220,409 +291,516 @@ def static_time(F, S, P, IP, i, k, now, horizon):
 
 
 @numba.njit(cache=True)
-def mobile_time(F, S, P, IP, i, k, now):
-    g = P[P_G]
-    xi, yi, vxi, vyi = pos_at(F, S, i, now, g)
-    xk, yk, vxk, vyk = pos_at(F, S, k, now, g)
-    rx = wrap(xi - xk, P[P_L])
-    ry = yi - yk
-    if IP[IP_PERIODIC_Y]:
-        ry = wrap(ry, P[P_H])
-    return free_pair_time(rx, ry, vxi - vxk, vyi - vyk, F[i, A] + F[k, A])
+def mobile_time(st, i, k, now):
+    xi, yi, vxi, vyi = pos_at(st, i, now)
+    xk, yk, vxk, vyk = pos_at(st, k, now)
+    rx, ry = separation(st, i, k, xi, yi, xk, yk)
+    return free_pair_time(rx, ry, vxi - vxk, vyi - vyk, st.a[i] + st.a[k])
 
 
 @numba.njit(cache=True)
-def predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, notify):
+def notify_static(st, i, now):
+    """Grain i has just become static: each mobile neighbour k gets the
+    contact with i when it comes before k's own queued event."""
+    for n in range(9):
+        c = neighbour_cell(st, st.cx[i], st.cy[i], n)
+        if c < 0:
+            continue
+        k = st.head[c]
+        while k >= 0:
+            if k != i and not is_static(st, k):
+                tk = static_time(st, k, i, now, st.ev_t[k] - now)
+                if now + tk < st.ev_t[k]:
+                    set_event(st, k, now + tk, EV_COLL, i, st.count[i])
+            k = st.nxt[k]
+
+
+@numba.njit(cache=True)
+def predict(st, i, now):
     """Find grain i's earliest event from `now` and queue it.
 
     A mobile grain holds its own earliest contact, so a neighbour need not be
     told: whichever of the two pops first processes the pair, and the other's
-    stale event is re-predicted.  A static grain holds no events: with notify
-    (it has just fallen asleep) each mobile neighbour k gets the contact with
-    i when it comes before k's own queued event."""
-    cx, cy = S[i, CX], S[i, CY]
-    if is_static(S, i):
-        if notify:
-            for n in range(9):
-                c = neighbour_cell(IP, cx, cy, n)
-                if c < 0:
-                    continue
-                k = head[c]
-                while k >= 0:
-                    if k != i and not is_static(S, k):
-                        tk = static_time(F, S, P, IP, k, i, now, EVT[k] - now)
-                        if now + tk < EVT[k]:
-                            set_event(EVT, EVK, EVP, EVC, heap, hpos, k, now + tk, EV_COLL,
-                                      i, S[i, COUNT])
-                    k = S[k, NEXT]
-        set_event(EVT, EVK, EVP, EVC, heap, hpos, i, INF, EV_NONE, -1, 0)
+    stale event is re-predicted.  A static grain holds no events (see
+    ``notify_static``)."""
+    if is_static(st, i):
+        set_event(st, i, INF, EV_NONE, -1, 0)
         return
-    best, d = cell_time(F, S, P, IP, i, now)
+    best, d = cell_time(st, i, now)
     kind = EV_CELL
     partner = d
-    if IP[IP_LID]:
-        x, y, vx, vy = pos_at(F, S, i, now, P[P_G])
-        level = P[P_LID] - F[i, A]
+    if st.has_lid:
+        x, y, vx, vy = pos_at(st, i, now)
+        level = st.lid - st.a[i]
         if y < level:
-            t = rise_time(y, vy, P[P_G], level)
+            t = rise_time(y, vy, st.g, level)
         else:
             t = 0.0 if vy > 0.0 else INF
         if t < best:
             best, kind, partner = t, EV_LID, -1
     # mobile neighbours first (a cheap quadratic each), then the static ones with
     # the horizon shrunk to the best time so far (a quartic each, mostly skipped)
+    cx, cy = st.cx[i], st.cy[i]
     any_static = False
     for static_pass in range(2):
         if static_pass == 1 and not any_static:
             break
         for n in range(9):
-            c = neighbour_cell(IP, cx, cy, n)
+            c = neighbour_cell(st, cx, cy, n)
             if c < 0:
                 continue
-            k = head[c]
+            k = st.head[c]
             while k >= 0:
                 if k != i:
-                    if is_static(S, k):
+                    if is_static(st, k):
                         any_static = True
                         if static_pass == 1:
-                            t = static_time(F, S, P, IP, i, k, now, best)
+                            t = static_time(st, i, k, now, best)
                             if t < best:
                                 best, kind, partner = t, EV_COLL, k
                     elif static_pass == 0:
-                        t = mobile_time(F, S, P, IP, i, k, now)
+                        t = mobile_time(st, i, k, now)
                         if t < best:
                             best, kind, partner = t, EV_COLL, k
-                k = S[k, NEXT]
-    count = S[partner, COUNT] if kind == EV_COLL else 0
-    set_event(EVT, EVK, EVP, EVC, heap, hpos, i, now + best, kind, partner, count)
+                k = st.nxt[k]
+    count = st.count[partner] if kind == EV_COLL else 0
+    set_event(st, i, now + best, kind, partner, count)
 
 
 # -- sleeping -------------------------------------------------------------------
-@numba.njit(cache=True)
-def wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, j, now):
-    """Wake grain j: it becomes mobile, at rest, at time `now`."""
-    S[j, ASLEEP] = 0
-    F[j, INVM] = 1.0 / F[j, M]
-    F[j, T] = now
-    F[j, VX] = 0.0
-    F[j, VY] = 0.0
-    F[j, W] = 0.0
-    F[j, SLOW] = now
-    S[j, COUNT] += 1
-    CNT[C_WAKE] += 1
-    predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, j, now, True)
+@numba.njit(cache=True, inline="always")
+def load_at(st, y):
+    """Horizontal acceleration of the drag on a grain at rest at height y."""
+    u = st.u_star * profile_value(y - st.fl[0], st.profile, st.kappa, st.h0, st.delta)
+    if st.drag_law == 0:
+        return u / st.tau
+    return u * abs(u) / st.tau
+
+
+@numba.njit(cache=True, inline="always")
+def kinetic_per_mass(st, i, vx, vy):
+    """Translational plus rotational kinetic energy of grain i per unit mass."""
+    aw = st.a[i] * st.w[i]
+    return 0.5 * (vx * vx + vy * vy) + 0.5 * st.q * aw * aw
+
+
+@numba.njit(cache=True, inline="always")
+def is_support(st, k, with_marked):
+    return st.fixed[k] != 0 or st.asleep[k] == ASLEEP or (with_marked and st.mark[k] != 0)
 
 
 @numba.njit(cache=True)
-def is_held(F, S, P, IP, head, j, now):
-    """Whether the sleeping grain j is still held by its supports: grains in
-    contact (gap below HELD_GAP) that are static or slow (speed below
-    sleep_velocity), whose contact normals have the upward direction inside
-    their cone, so that frictionless contacts could carry j's weight."""
-    g = P[P_G]
-    vs2 = P[P_VSLEEP] * P[P_VSLEEP]
-    cx, cy = S[j, CX], S[j, CY]
-    # the up direction lies in the cone of two normals, one on each side of it,
-    # when the steepest of the right-hand ones and of the left-hand ones span <= pi
-    right = -math.pi  # largest normal angle in (-pi/2, pi/2]
-    left = 2.0 * math.pi  # smallest normal angle in [pi/2, 3 pi/2)
-    has_right = False
-    has_left = False
+def pocket(st, j, now, with_marked):
+    """Whether grain j is held, and its barrier: -1 when its supports (static
+    grains, and the marked ones with_marked, within CONTACT_GAP) do not have
+    its load in the cone of their normals; otherwise the energy per unit mass
+    it needs to climb out over either support that brackets the load (>= 0).
+
+    The drag is taken at rest, where it is strongest (a moving grain feels
+    less, so the energy E - a.r can only fall): at the support's top for the
+    support downstream, at the grain's own height for the one upstream, which
+    errs on the side of a lower barrier (u_f grows with height)."""
+    g = st.g
+    xj, yj, _, _ = pos_at(st, j, now)
+    ax = load_at(st, yj)
+    phi = math.atan2(g, -ax)  # the direction the supports must push
+    best_l, best_r = 10.0, -10.0
+    kl, kr = -1, -1
     for n in range(9):
-        c = neighbour_cell(IP, cx, cy, n)
+        c = neighbour_cell(st, st.cx[j], st.cy[j], n)
         if c < 0:
             continue
-        k = head[c]
+        k = st.head[c]
         while k >= 0:
-            if k != j:
-                xk, yk, vxk, vyk = pos_at(F, S, k, now, g)
-                rx = wrap(F[j, X] - xk, P[P_L])
-                ry = F[j, Y] - yk
-                dist = math.sqrt(rx * rx + ry * ry)
-                if dist < F[j, A] + F[k, A] + HELD_GAP and vxk * vxk + vyk * vyk <= vs2:
-                    ang = math.atan2(ry, rx)
-                    if ang < -0.5 * math.pi:
-                        ang += 2.0 * math.pi
-                    if ang <= 0.5 * math.pi:
-                        has_right = True
-                        right = max(right, ang)
-                    if ang >= 0.5 * math.pi:
-                        has_left = True
-                        left = min(left, ang)
-            k = S[k, NEXT]
-    return has_right and has_left and left - right <= math.pi
+            if k != j and is_support(st, k, with_marked):
+                xk, yk, _, _ = pos_at(st, k, now)
+                rx, ry = separation(st, j, k, xj, yj, xk, yk)
+                if math.sqrt(rx * rx + ry * ry) < st.a[j] + st.a[k] + CONTACT_GAP:
+                    dphi = math.atan2(ry, rx) - phi
+                    if dphi > math.pi:
+                        dphi -= 2.0 * math.pi
+                    elif dphi <= -math.pi:
+                        dphi += 2.0 * math.pi
+                    if 0.0 <= dphi < best_l:
+                        best_l, kl = dphi, k
+                    if best_r < dphi <= 0.0:
+                        best_r, kr = dphi, k
+            k = st.nxt[k]
+    if kl < 0 or kr < 0 or best_l - best_r > math.pi:
+        return -1.0
+    barrier = INF
+    for side in range(2):
+        k = kl if side == 0 else kr
+        xk, yk, _, _ = pos_at(st, k, now)
+        rx, ry = separation(st, j, k, xj, yj, xk, yk)
+        sigma = st.a[j] + st.a[k]
+        axk = load_at(st, yk + sigma) if rx < 0.0 else ax
+        barrier = min(barrier, escape_energy(rx, ry, sigma, axk, g))
+    return max(barrier, 0.0)
+
+
+@numba.njit(cache=True)
+def awake_add(st, i):
+    n = st.cnt[C_NAWAKE]
+    st.awake[n] = i
+    st.awake_pos[i] = n
+    st.cnt[C_NAWAKE] = n + 1
+
+
+@numba.njit(cache=True)
+def awake_remove(st, i):
+    n = st.cnt[C_NAWAKE] - 1
+    k = st.awake_pos[i]
+    last = st.awake[n]
+    st.awake[k] = last
+    st.awake_pos[last] = k
+    st.awake_pos[i] = -1
+    st.cnt[C_NAWAKE] = n
+
+
+@numba.njit(cache=True)
+def fall_asleep(st, i, now, barrier):
+    """Grain i (mobile) becomes static where it is at `now`; mobile neighbours
+    learn of it."""
+    advance(st, i, now)
+    st.asleep[i] = ASLEEP
+    st.vx[i] = 0.0
+    st.vy[i] = 0.0
+    st.w[i] = 0.0
+    st.inv_m[i] = 0.0
+    st.short[i] = 0
+    st.barrier[i] = max(barrier, 0.5 * st.v_sleep * st.v_sleep)
+    st.count[i] += 1
+    st.cnt[C_SLEEP] += 1
+    awake_remove(st, i)
+    predict(st, i, now)
+    notify_static(st, i, now)
+
+
+@numba.njit(cache=True)
+def wake(st, j, now):
+    """Wake the sleeping grain j at `now` (it becomes mobile, at rest), and
+    with it every sleeping grain that its supports stop holding."""
+    stack = st.stack
+    stack[0] = j
+    ns = 1
+    st.asleep[j] = WAKING
+    while ns > 0:
+        ns -= 1
+        k = stack[ns]
+        st.asleep[k] = AWAKE
+        st.inv_m[k] = 1.0 / st.m[k]
+        st.t[k] = now
+        st.vx[k] = 0.0
+        st.vy[k] = 0.0
+        st.w[k] = 0.0
+        st.count[k] += 1
+        st.cnt[C_WAKE] += 1
+        awake_add(st, k)
+        predict(st, k, now)
+        for n in range(9):
+            c = neighbour_cell(st, st.cx[k], st.cy[k], n)
+            if c < 0:
+                continue
+            m = st.head[c]
+            while m >= 0:
+                if st.asleep[m] == ASLEEP and pocket(st, m, now, False) < 0.0:
+                    st.asleep[m] = WAKING
+                    stack[ns] = m
+                    ns += 1
+                m = st.nxt[m]
+
+
+@numba.njit(cache=True)
+def sleep_test(st, now):
+    """After a drag update: the awake grains that are held fall asleep, the
+    slow ones together (slow grains holding each other), then the trapped."""
+    vs2 = st.v_sleep * st.v_sleep
+    cands = st.work
+    ncand = 0
+    trapped = st.stack
+    ntrap = 0
+    for m in range(st.cnt[C_NAWAKE]):
+        i = st.awake[m]
+        x, y, vx, vy = pos_at(st, i, now)
+        aw = st.a[i] * st.w[i]
+        if vx * vx + vy * vy <= vs2 and aw * aw <= vs2:
+            st.mark[i] = 1
+            cands[ncand] = i
+            ncand += 1
+        else:
+            st.energy[i] = kinetic_per_mass(st, i, vx, vy)
+            trapped[ntrap] = i
+            ntrap += 1
+    again = True
+    while again:
+        again = False
+        for m in range(ncand):
+            i = cands[m]
+            if st.mark[i] != 0 and pocket(st, i, now, True) < 0.0:
+                st.mark[i] = 0
+                again = True
+    for m in range(ncand):
+        i = cands[m]
+        if st.mark[i] != 0:
+            b = pocket(st, i, now, True)
+            st.mark[i] = 0
+            fall_asleep(st, i, now, b)
+    for m in range(ntrap):
+        i = trapped[m]
+        b = pocket(st, i, now, False)
+        if b > 0.0 and st.energy[i] < st.sleep_margin * b:
+            fall_asleep(st, i, now, b)
+
+
+@numba.njit(cache=True)
+def initial_sleep(st):
+    """At t = 0, every grain that is held falls asleep: in index order (a
+    deposited bed's own order, each grain after its supports), repeated until
+    nothing changes."""
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(st.x)):
+            if is_static(st, i):
+                continue
+            b = pocket(st, i, 0.0, False)
+            if b >= 0.0:
+                fall_asleep(st, i, 0.0, b)
+                changed = True
 
 
 # -- event processing ---------------------------------------------------------------
 @numba.njit(cache=True)
-def log_event(LOG, CNT, t, i, j, kind):
-    n = CNT[C_LOGN]
-    if n < LOG.shape[0]:
-        LOG[n, 0] = t
-        LOG[n, 1] = i
-        LOG[n, 2] = j
-        LOG[n, 3] = kind
-        CNT[C_LOGN] = n + 1
+def log_event(st, t, i, j, kind):
+    n = st.cnt[C_LOGN]
+    if n < st.log.shape[0]:
+        st.log[n, 0] = t
+        st.log[n, 1] = i
+        st.log[n, 2] = j
+        st.log[n, 3] = kind
+        st.cnt[C_LOGN] = n + 1
 
 
 @numba.njit(cache=True)
-def process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, ACC, LOG,
-                      i, j, now):
-    g = P[P_G]
-    advance(F, S, i, now, g)
-    advance(F, S, j, now, g)
-    rx = wrap(F[i, X] - F[j, X], P[P_L])
-    ry = F[i, Y] - F[j, Y]
-    if IP[IP_PERIODIC_Y]:
-        ry = wrap(ry, P[P_H])
+def process_collision(st, i, j, now):
+    advance(st, i, now)
+    advance(st, j, now)
+    rx, ry = separation(st, i, j, st.x[i], st.y[i], st.x[j], st.y[j])
     dist = math.sqrt(rx * rx + ry * ry)
-    sigma = F[i, A] + F[j, A]
-    if dist < sigma - P[P_OVERLAP_TOL]:
-        CNT[C_STATUS] = ST_OVERLAP
-        CNT[C_BAD_I] = i
-        CNT[C_BAD_J] = j
+    sigma = st.a[i] + st.a[j]
+    if dist < sigma - st.overlap_tol:
+        st.cnt[C_STATUS] = ST_OVERLAP
+        st.cnt[C_BAD_I] = i
+        st.cnt[C_BAD_J] = j
         return
     nx, ny = rx / dist, ry / dist
-    gn = (F[i, VX] - F[j, VX]) * nx + (F[i, VY] - F[j, VY]) * ny
-    if S[j, ASLEEP] != 0 and -gn > P[P_VSLEEP]:
-        wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, j, now)
-    static_j = is_static(S, j)
-    r, mu, beta0 = P[P_R], P[P_MU], P[P_BETA0]
-    tc = P[P_TC]
-    dti = now - F[i, TLAST]
-    dtj = INF if static_j else now - F[j, TLAST]
-    if tc > 0.0 and (dti < tc or dtj < tc):
+    gn = (st.vx[i] - st.vx[j]) * nx + (st.vy[i] - st.vy[j]) * ny
+    r, mu, beta0 = st.r, st.mu, st.beta0
+    dti = now - st.t_last[i]
+    dtj = INF if is_static(st, j) else now - st.t_last[j]
+    if st.tc > 0.0 and (dti < st.tc or dtj < st.tc):
         # TC model (Luding & McNamara 1998): elastic and smooth
         r, mu, beta0 = 1.0, 0.0, -1.0
-        CNT[C_TC] += 1
+        st.cnt[C_TC] += 1
+    elif -gn < st.elastic_speed:
+        # the same, for impacts too gentle to matter (edmd.elastic_speed)
+        r, mu, beta0 = 1.0, 0.0, -1.0
+        st.cnt[C_SOFT] += 1
+    if st.asleep[j] == ASLEEP:
+        # would the hit give j, as a free grain, the energy to leave its pocket?
+        out = collide(st.vx[i], st.vy[i], st.w[i], st.a[i], st.inv_m[i],
+                      0.0, 0.0, 0.0, st.a[j], 1.0 / st.m[j], nx, ny, st.q, r, mu, beta0)
+        aw = st.a[j] * out[5]
+        if 0.5 * (out[3] * out[3] + out[4] * out[4]) + 0.5 * st.q * aw * aw >= st.barrier[j]:
+            wake(st, j, now)
+    static_j = is_static(st, j)
     # inelastic collapse: a dissipative collision within collapse_interval of the
     # grain's previous one; the bounce gaps (v^2/2g) there near round-off already
-    bad = r < 1.0 and (dti < P[P_COLLAPSE] or dtj < P[P_COLLAPSE])
-    inv_mj = 0.0 if static_j else F[j, INVM]
+    bad = r < 1.0 and (dti < st.collapse or dtj < st.collapse)
+    inv_mj = 0.0 if static_j else st.inv_m[j]
     vxi, vyi, wi, vxj, vyj, wj, Pn, beta = collide(
-        F[i, VX], F[i, VY], F[i, W], F[i, A], F[i, INVM],
-        F[j, VX], F[j, VY], F[j, W], F[j, A], inv_mj, nx, ny, P[P_Q], r, mu, beta0)
-    F[i, VX], F[i, VY], F[i, W] = vxi, vyi, wi
-    ACC[ACC_VIRIAL] += dist * Pn
-    F[i, TLAST] = now
-    S[i, COUNT] += 1
-    S[i, SHORT] = S[i, SHORT] + 1 if dti < P[P_COLLAPSE] else 0
-    vs = P[P_VSLEEP]
-    if vxi * vxi + vyi * vyi > vs * vs:
-        F[i, SLOW] = now
+        st.vx[i], st.vy[i], st.w[i], st.a[i], st.inv_m[i],
+        st.vx[j], st.vy[j], st.w[j], st.a[j], inv_mj, nx, ny, st.q, r, mu, beta0)
+    st.vx[i], st.vy[i], st.w[i] = vxi, vyi, wi
+    st.acc[0] += dist * Pn
+    st.t_last[i] = now
+    st.count[i] += 1
+    st.short[i] = st.short[i] + 1 if dti < st.collapse else 0
     if static_j:
-        F[i, TSTATIC] = now
-        CNT[C_STATIC] += 1
+        st.cnt[C_STATIC] += 1
     else:
-        F[j, VX], F[j, VY], F[j, W] = vxj, vyj, wj
-        F[j, TLAST] = now
-        S[j, COUNT] += 1
-        S[j, SHORT] = S[j, SHORT] + 1 if dtj < P[P_COLLAPSE] else 0
-        if vxj * vxj + vyj * vyj > vs * vs:
-            F[j, SLOW] = now
-        CNT[C_PAIR] += 1
-    if IP[IP_LOG]:
-        log_event(LOG, CNT, now, i, j, EV_COLL)
-    if not bad and S[i, SHORT] >= 16:
+        st.vx[j], st.vy[j], st.w[j] = vxj, vyj, wj
+        st.t_last[j] = now
+        st.count[j] += 1
+        st.short[j] = st.short[j] + 1 if dtj < st.collapse else 0
+        st.cnt[C_PAIR] += 1
+    if st.logging:
+        log_event(st, now, i, j, EV_COLL)
+    if not bad and st.short[i] >= 16:
         # elastic (TC) collisions of a grain at one instant, over and over: a grain
         # wedged at rest between static grains (asleep, exactly), or a chain of
         # touching grains passing an impulse on (Newton's cradle, finite); past
         # STALL_COLLISIONS in a row the clock has stalled, which is a collapse too
-        if IP[IP_SLEEP] != 0 and static_j and vxi * vxi + vyi * vyi <= vs * vs:
-            S[i, ASLEEP] = 1
-            F[i, VX] = 0.0
-            F[i, VY] = 0.0
-            F[i, W] = 0.0
-            F[i, INVM] = 0.0
-            S[i, COUNT] += 1
-            S[i, SHORT] = 0
-            CNT[C_SLEEP] += 1
-            predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+        vs = st.v_sleep
+        if st.sleep and static_j and vxi * vxi + vyi * vyi <= vs * vs:
+            fall_asleep(st, i, now, pocket(st, i, now, False))
             return
-        if S[i, SHORT] >= STALL_COLLISIONS:
-            CNT[C_STATUS] = ST_STALL
-            CNT[C_BAD_I] = i
-            CNT[C_BAD_J] = j
+        if st.short[i] >= STALL_COLLISIONS:
+            st.cnt[C_STATUS] = ST_STALL
+            st.cnt[C_BAD_I] = i
+            st.cnt[C_BAD_J] = j
             return
     if bad:
-        CNT[C_STATUS] = ST_COLLAPSE
-        CNT[C_BAD_I] = i
-        CNT[C_BAD_J] = j
+        st.cnt[C_STATUS] = ST_COLLAPSE
+        st.cnt[C_BAD_I] = i
+        st.cnt[C_BAD_J] = j
         return
-    predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+    predict(st, i, now)
     if not static_j:
-        predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, j, now, True)
+        predict(st, j, now)
 
 
 @numba.njit(cache=True)
-def process_cell(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, i, d, now):
-    advance(F, S, i, now, P[P_G])
-    ncx, ncy = IP[IP_NCX], IP[IP_NCY]
-    cx, cy = S[i, CX], S[i, CY]
-    cell_remove(S, head, ncx, i)
+def process_cell(st, i, d, now):
+    advance(st, i, now)
+    cx, cy = st.cx[i], st.cy[i]
+    cell_remove(st, i)
     if d == 1:
         cx += 1
-        if cx == ncx:
+        if cx == st.ncx:
             cx = 0
-            F[i, X] -= P[P_L]
+            st.x[i] -= st.L
     elif d == 0:
         cx -= 1
         if cx < 0:
-            cx = ncx - 1
-            F[i, X] += P[P_L]
+            cx = st.ncx - 1
+            st.x[i] += st.L
     elif d == 3:
         cy += 1
-        if cy == ncy:
+        if cy == st.ncy:
             cy = 0
-            F[i, Y] -= P[P_H]
+            st.y[i] -= st.H
     else:
         cy -= 1
         if cy < 0:
-            cy = ncy - 1
-            F[i, Y] += P[P_H]
-    cell_insert(S, head, ncx, i, cx, cy)
-    CNT[C_CELL] += 1
-    predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+            cy = st.ncy - 1
+            st.y[i] += st.H
+    cell_insert(st, i, cx, cy)
+    st.cnt[C_CELL] += 1
+    predict(st, i, now)
 
 
 @numba.njit(cache=True)
-def run_until(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, ACC, LOG, t_stop,
-              max_events):
+def run_until(st, t_stop, max_events):
     """Process events in time order up to t_stop (or max_events of them).
-    Returns the number processed; CNT[C_STATUS] says if it stopped on an error."""
+    Returns the number processed; cnt[C_STATUS] says if it stopped on an error."""
     n = 0
     while n < max_events:
-        i = heap[0]
-        now = EVT[i]
+        i = st.heap[0]
+        now = st.ev_t[i]
         if now > t_stop:
             break
         n += 1
-        kind = EVK[i]
+        kind = st.ev_kind[i]
         if kind == EV_COLL:
-            j = EVP[i]
-            if S[j, COUNT] != EVC[i]:
-                CNT[C_STALE] += 1
-                predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, False)
+            j = st.ev_partner[i]
+            if st.count[j] != st.ev_count[i]:
+                st.cnt[C_STALE] += 1
+                predict(st, i, now)
                 continue
-            process_collision(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, ACC,
-                              LOG, i, j, now)
-            if CNT[C_STATUS] != ST_OK:
+            process_collision(st, i, j, now)
+            if st.cnt[C_STATUS] != ST_OK:
                 break
         elif kind == EV_CELL:
-            process_cell(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, i, EVP[i],
-                         now)
+            process_cell(st, i, st.ev_partner[i], now)
         elif kind == EV_LID:
-            advance(F, S, i, now, P[P_G])
-            F[i, VY] = -P[P_R] * abs(F[i, VY])
-            S[i, COUNT] += 1
-            CNT[C_LIDHIT] += 1
-            if IP[IP_LOG]:
-                log_event(LOG, CNT, now, i, -1, EV_LID)
-            predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, True)
+            advance(st, i, now)
+            st.vy[i] = -st.r * abs(st.vy[i])
+            st.count[i] += 1
+            st.cnt[C_LIDHIT] += 1
+            if st.logging:
+                log_event(st, now, i, -1, EV_LID)
+            predict(st, i, now)
         else:
-            EVT[i] = INF
-            heap_update(EVT, heap, hpos, i)
+            set_event(st, i, INF, EV_NONE, -1, 0)
     return n
 
 
 @numba.njit(cache=True)
-def drag_and_sleep(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, now, dt,
-                   apply_drag):
+def drag_and_sleep(st, now, dt, apply_drag):
     """At time `now`: the drag's velocity update over the past interval dt
-    for every mobile grain, exact for the linear law at fixed height
-    (pycoupling.fluid.relax_velocity), and the sleep test.
-
-    Sleep criterion (edmd.sleep): a mobile grain falls asleep when its speed
-    and its rim speed |a w| have stayed below sleep_velocity for sleep_time,
-    and it touched a static grain (fixed or asleep) within that time (so a
-    grain slowing at the top of a hop never sleeps).  A
-    sleeping grain is static (an infinite mass) and feels no drag; it wakes
-    when hit with a normal speed above sleep_velocity, or, checked here, when
-    it is no longer held (``is_held``): a support moved away.
-    """
-    n = F.shape[0]
-    g = P[P_G]
-    changed = np.empty(n, np.int64)
+    for every awake grain, exact for the linear law at fixed height
+    (pycoupling.fluid.relax_velocity), then (edmd.sleep) the sleep test."""
+    changed = st.work
     nchanged = 0
-    vs = P[P_VSLEEP]
-    tsleep = P[P_TSLEEP]
-    sleep_on = IP[IP_SLEEP] != 0
-    for i in range(n):
-        if S[i, ASLEEP] != 0:
-            if not is_held(F, S, P, IP, head, i, now):
-                wake(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, CNT, i, now)
-            continue
-        if S[i, FIXED] != 0:
-            continue
-        dtl = now - F[i, T]
-        vy = F[i, VY] - g * dtl
-        vx = F[i, VX]
-        moved = False
-        if apply_drag:
-            y = F[i, Y] + F[i, VY] * dtl - 0.5 * g * dtl * dtl
-            u = P[P_USTAR] * profile_value(y - P[P_YS], IP[IP_PROFILE], P[P_KAPPA], P[P_H0],
-                                           P[P_DELTA])
-            vnew = relax_velocity(vx, u, dt, P[P_TAU], IP[IP_DRAG_LAW])
+    if apply_drag:
+        for m in range(st.cnt[C_NAWAKE]):
+            i = st.awake[m]
+            x, y, vx, vy = pos_at(st, i, now)
+            u = st.u_star * profile_value(y - st.fl[0], st.profile, st.kappa, st.h0, st.delta)
+            vnew = relax_velocity(vx, u, dt, st.tau, st.drag_law)
             if vnew != vx:
-                advance(F, S, i, now, g)
-                F[i, VX] = vnew
-                vx = vnew
-                moved = True
-        if sleep_on:
-            a = F[i, A]
-            if vx * vx + vy * vy > vs * vs or abs(a * F[i, W]) > vs:
-                F[i, SLOW] = now
-            elif now - F[i, SLOW] >= tsleep and F[i, TSTATIC] > F[i, SLOW]:
-                advance(F, S, i, now, g)
-                S[i, ASLEEP] = 1
-                F[i, VX] = 0.0
-                F[i, VY] = 0.0
-                F[i, W] = 0.0
-                F[i, INVM] = 0.0
-                CNT[C_SLEEP] += 1
-                moved = True
-        if moved:
-            S[i, COUNT] += 1
-            changed[nchanged] = i
-            nchanged += 1
-    CNT[C_DRAG] += 1
-    for m in range(nchanged):
-        predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, changed[m], now, True)
+                advance(st, i, now)
+                st.vx[i] = vnew
+                st.count[i] += 1
+                changed[nchanged] = i
+                nchanged += 1
+        for m in range(nchanged):
+            predict(st, changed[m], now)
+    st.cnt[C_DRAG] += 1
+    if st.sleep and st.g > 0.0:
+        sleep_test(st, now)
 
 
 @numba.njit(cache=True)
-def synchronise(F, S, now, g):
-    """Move every mobile grain to time `now` (for output and measurements)."""
-    for i in range(F.shape[0]):
-        advance(F, S, i, now, g)
-
-
-@numba.njit(cache=True)
-def find_overlaps(F, S, P, IP, head, tol, now):
+def find_overlaps(st, tol, now):
     """Number of pairs overlapping by more than tol at time `now`, and the worst."""
-    periodic = IP[IP_PERIODIC_Y] != 0
     count = 0
     fi, fj = -1, -1
     worst = 0.0
-    for i in range(F.shape[0]):
-        cx, cy = S[i, CX], S[i, CY]
+    for i in range(len(st.x)):
+        xi, yi, _, _ = pos_at(st, i, now)
         for n in range(9):
-            c = neighbour_cell(IP, cx, cy, n)
+            c = neighbour_cell(st, st.cx[i], st.cy[i], n)
             if c < 0:
                 continue
-            k = head[c]
+            k = st.head[c]
             while k >= 0:
                 if k > i:
-                    xi, yi, _, _ = pos_at(F, S, i, now, P[P_G])
-                    xk, yk, _, _ = pos_at(F, S, k, now, P[P_G])
-                    rx = wrap(xi - xk, P[P_L])
-                    ry = yi - yk
-                    if periodic:
-                        ry = wrap(ry, P[P_H])
-                    ov = F[i, A] + F[k, A] - math.sqrt(rx * rx + ry * ry)
+                    xk, yk, _, _ = pos_at(st, k, now)
+                    rx, ry = separation(st, i, k, xi, yi, xk, yk)
+                    ov = st.a[i] + st.a[k] - math.sqrt(rx * rx + ry * ry)
                     if ov > tol:
                         count += 1
                         if ov > worst:
                             worst, fi, fj = ov, i, k
-                k = S[k, NEXT]
+                k = st.nxt[k]
     return count, fi, fj, worst
+
+
+@numba.njit(cache=True)
+def state_at(st, t):
+    """(x, y, vx, vy) of every grain at time t."""
+    n = len(st.x)
+    x = np.empty(n)
+    y = np.empty(n)
+    vx = np.empty(n)
+    vy = np.empty(n)
+    for i in range(n):
+        x[i], y[i], vx[i], vy[i] = pos_at(st, i, t)
+    return x, y, vx, vy
+
+
+@numba.njit(cache=True)
+def start(st):
+    """Cells, the awake list and every mobile grain's first event."""
+    for i in range(len(st.x)):
+        cx, cy = cell_of(st, st.x[i], st.y[i])
+        cell_insert(st, i, cx, cy)
+        st.awake_pos[i] = -1
+        if st.fixed[i] == 0 and st.asleep[i] == AWAKE:
+            awake_add(st, i)
+    for i in range(len(st.x)):
+        if not is_static(st, i):
+            predict(st, i, 0.0)

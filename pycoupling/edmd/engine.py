@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
-import numba
 import numpy as np
 import pandas as pd
 
@@ -45,7 +45,8 @@ class Simulation:
     log_events: keep the first log_events collision events (time, i, j,
     kind) in ``event_log`` (tests compare them with the naive reference).
     velocities: (vx, vy) to start from; without them a gas gets a Maxwell
-    distribution and a bed starts at rest, its contacts opened by BED_LIFT.
+    distribution and a bed starts at rest, its contacts opened by BED_LIFT
+    and (edmd.sleep) every grain that its supports hold asleep.
     y_surface: the bed surface height, instead of measuring it from the bed.
     """
 
@@ -55,30 +56,23 @@ class Simulation:
         self.scene = scene
         n = bed.n
         g = scene.grains
-        F = np.zeros((n, c.NF))
-        S = np.zeros((n, c.NS), np.int64)
         a = 0.5 * bed.diameter
         mass = bed.diameter ** g.mass_exponent
-        F[:, c.X] = np.mod(bed.x, bed.width)
+        x = np.mod(bed.x, bed.width)
         at_rest = velocities is None and not scene.is_gas
         if at_rest:
-            F[:, c.Y] = bed.y.min() + (bed.y - bed.y.min()) * (1.0 + BED_LIFT)
+            y = bed.y.min() + (bed.y - bed.y.min()) * (1.0 + BED_LIFT)
         else:
-            F[:, c.Y] = bed.y
-        F[:, c.A] = a
-        F[:, c.M] = mass
-        F[:, c.INVM] = np.where(bed.fixed, 0.0, 1.0 / mass)
-        F[:, c.TLAST] = -1e300
-        F[:, c.TSTATIC] = -1e300
-        S[:, c.FIXED] = bed.fixed
+            y = np.array(bed.y, float)
         mobile = ~bed.fixed
         if velocities is not None:
-            F[:, c.VX], F[:, c.VY] = velocities
+            vx, vy = (np.array(v, float) for v in velocities)
         elif scene.is_gas and scene.edmd.temperature > 0:
-            F[:, c.VX], F[:, c.VY] = _maxwell(mass, mobile, scene.edmd.temperature, scene.run.seed)
-        F[bed.fixed, c.VX] = 0.0
-        F[bed.fixed, c.VY] = 0.0
-        self.F, self.S = F, S
+            vx, vy = _maxwell(mass, mobile, scene.edmd.temperature, scene.run.seed)
+        else:
+            vx, vy = np.zeros(n), np.zeros(n)
+        vx[bed.fixed] = 0.0
+        vy[bed.fixed] = 0.0
         self.mobile = mobile
         self.width = bed.width
         if y_surface is None:
@@ -92,89 +86,59 @@ class Simulation:
             raise EngineError(f"box.width = {L} is too narrow for the cell list: "
                               f"at least 3 cells of {cell:.3g} d (the largest diameter) are needed")
         periodic = scene.box.periodic_y
+        H = scene.height
         if periodic:
-            H = scene.height
             ymin = 0.0
             ncy = int(H // cell)
             if ncy < 3:
                 raise EngineError(f"box height {H} is too small: at least 3 cells of {cell:.3g} d")
             csy = H / ncy
-            F[:, c.Y] = np.mod(F[:, c.Y], H)
+            y = np.mod(y, H)
         else:
-            H = scene.height
             ymin = float(bed.y.min() - a.max())
             top = float(bed.y.max()) + GRID_MARGIN
             if scene.box.lid is not None:
                 top = min(top, scene.box.lid)
             ncy = max(1, int((top - ymin) // cell))
             csy = (top - ymin) / ncy
-        P = np.zeros(c.NP)
-        IP = np.zeros(c.NIP, np.int64)
         e, fl = scene.edmd, scene.fluid
-        P[c.P_L] = L
-        P[c.P_H] = H if math.isfinite(H) else 0.0
-        P[c.P_G] = scene.box.gravity
-        P[c.P_R] = g.restitution
-        P[c.P_MU] = g.friction
-        P[c.P_BETA0] = g.beta0
-        P[c.P_Q] = g.inertia_factor
-        P[c.P_TC] = e.tc
-        P[c.P_YMIN] = ymin
-        P[c.P_CSX] = L / ncx
-        P[c.P_CSY] = csy
-        P[c.P_COLLAPSE] = e.collapse_interval
-        P[c.P_VSLEEP] = e.sleep_velocity
-        P[c.P_TSLEEP] = e.sleep_time
-        P[c.P_LID] = scene.box.lid if scene.box.lid is not None else 0.0
-        P[c.P_USTAR] = fl.u_star
-        P[c.P_KAPPA] = fl.kappa
-        P[c.P_H0] = fl.h0
-        P[c.P_DELTA] = fl.delta
-        P[c.P_TAU] = fl.tau
-        P[c.P_YS] = self.y_surface
-        P[c.P_OVERLAP_TOL] = 1e-8
-        IP[c.IP_NCX] = ncx
-        IP[c.IP_NCY] = ncy
-        IP[c.IP_PERIODIC_Y] = int(periodic)
-        IP[c.IP_LID] = int(scene.box.lid is not None and not periodic)
-        IP[c.IP_SLEEP] = int(e.sleep)
-        IP[c.IP_LOG] = int(log_events > 0)
-        IP[c.IP_PROFILE] = fl.profile_code
-        IP[c.IP_DRAG_LAW] = drag_law_code(fl)
-        self.P, self.IP = P, IP
-        self.head = -np.ones(ncx * ncy, np.int64)
-        for i in range(n):
-            cx, cy = c.cell_of(F[i, c.X], F[i, c.Y], P, IP)
-            c.cell_insert(S, self.head, ncx, i, cx, cy)
-        self.EVT = np.full(n, INF)
-        self.EVK = np.zeros(n, np.int64)
-        self.EVP = -np.ones(n, np.int64)
-        self.EVC = np.zeros(n, np.int64)
-        self.heap = np.arange(n, dtype=np.int64)
-        self.hpos = np.arange(n, dtype=np.int64)
-        heap_build(self.EVT, self.heap, self.hpos)
-        self.CNT = np.zeros(c.NC, np.int64)
-        self.ACC = np.zeros(1)
-        self.LOG = np.zeros((max(log_events, 1), 4))
+        params = dict(
+            L=float(L), H=float(H) if math.isfinite(H) else 0.0, g=float(scene.box.gravity),
+            r=float(g.restitution), mu=float(g.friction), beta0=float(g.beta0),
+            q=float(g.inertia_factor), tc=float(e.tc), elastic_speed=float(e.elastic_speed),
+            collapse=float(e.collapse_interval), v_sleep=float(e.sleep_velocity),
+            sleep_margin=float(e.sleep_margin), ymin=ymin, csx=L / ncx, csy=float(csy),
+            ncx=ncx, ncy=ncy, periodic_y=bool(periodic),
+            has_lid=bool(scene.box.lid is not None and not periodic),
+            lid=float(scene.box.lid) if scene.box.lid is not None else 0.0,
+            sleep=bool(e.sleep), logging=log_events > 0, profile=fl.profile_code,
+            drag_law=drag_law_code(fl), u_star=float(fl.u_star), kappa=float(fl.kappa),
+            h0=float(fl.h0), delta=float(fl.delta), tau=float(fl.tau), overlap_tol=1e-8)
+        arrays = {name: np.zeros(n) for name in c.GRAIN_FLOATS}
+        arrays.update({name: np.zeros(n, np.int64) for name in c.GRAIN_INTS})
+        arrays.update(x=x, y=y, vx=vx, vy=vy, a=a, m=mass, inv_m=np.where(bed.fixed, 0.0, 1.0 / mass),
+                      t_last=np.full(n, -1e300), ev_t=np.full(n, INF),
+                      fixed=bed.fixed.astype(np.int64), nxt=np.full(n, -1, np.int64),
+                      prv=np.full(n, -1, np.int64), awake_pos=np.full(n, -1, np.int64),
+                      ev_partner=np.full(n, -1, np.int64), heap=np.arange(n, dtype=np.int64),
+                      hpos=np.arange(n, dtype=np.int64), awake=np.zeros(n, np.int64),
+                      work=np.zeros(2 * n, np.int64), head=np.full(ncx * ncy, -1, np.int64),
+                      cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
+                      log=np.zeros((max(log_events, 1), 4)), fl=np.array([float(y_surface)]))
+        # the numba structure and Python share these arrays
+        self.arr = SimpleNamespace(**arrays)
+        self.st = c.State(*[arrays[f] if f in arrays else params[f] for f in c.FIELDS])
         self.time = 0.0
-        if e.sleep and at_rest:
-            # the deposited bed is at rest, each grain held by two others: the grains
-            # that the fluid cannot push start asleep
-            from ..fluid import fluid_velocity
-            u = fluid_velocity(F[:, c.Y] - self.y_surface, fl)
-            asleep = mobile & (np.abs(u) <= e.sleep_velocity)
-            S[asleep, c.ASLEEP] = 1
-            F[asleep, c.INVM] = 0.0
-        _predict_all(F, S, P, IP, self.EVT, self.EVK, self.EVP, self.EVC, self.heap,
-                     self.hpos, self.head, 0.0)
+        heap_build(self.arr.ev_t, self.arr.heap, self.arr.hpos)
+        c.start(self.st)
+        if e.sleep and at_rest and scene.box.gravity > 0:
+            c.initial_sleep(self.st)
 
     # -- advancing ------------------------------------------------------------
     def run_until(self, t_stop: float, max_events: int = 2 ** 62) -> int:
         """Process events up to time t_stop; raise on collapse or overlap."""
-        n = c.run_until(self.F, self.S, self.P, self.IP, self.EVT, self.EVK, self.EVP,
-                        self.EVC, self.heap, self.hpos, self.head, self.CNT, self.ACC,
-                        self.LOG, t_stop, max_events)
-        status = self.CNT[c.C_STATUS]
+        n = c.run_until(self.st, t_stop, max_events)
+        status = self.arr.cnt[c.C_STATUS]
         if status != c.ST_OK:
             self._raise(status)
         if n < max_events:
@@ -182,13 +146,11 @@ class Simulation:
         return n
 
     def drag_and_sleep(self, dt: float, apply_drag: bool) -> None:
-        c.drag_and_sleep(self.F, self.S, self.P, self.IP, self.EVT, self.EVK, self.EVP,
-                         self.EVC, self.heap, self.hpos, self.head, self.CNT, self.time, dt,
-                         apply_drag)
+        c.drag_and_sleep(self.st, self.time, dt, apply_drag)
 
     def _raise(self, status: int) -> None:
-        i, j = int(self.CNT[c.C_BAD_I]), int(self.CNT[c.C_BAD_J])
-        t = float(self.EVT[i]) if math.isfinite(self.EVT[i]) else self.time
+        i, j = int(self.arr.cnt[c.C_BAD_I]), int(self.arr.cnt[c.C_BAD_J])
+        t = float(self.arr.ev_t[i]) if math.isfinite(self.arr.ev_t[i]) else self.time
         if status == c.ST_COLLAPSE:
             raise InelasticCollapseError(
                 f"inelastic collapse at t = {t:.6g} t0: grains {i} and {j} collided inelastically "
@@ -207,35 +169,37 @@ class Simulation:
     # -- measuring --------------------------------------------------------------
     def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, vx, vy) of every grain at the current time."""
-        return _state_at(self.F, self.S, self.time, self.P[c.P_G])
+        return c.state_at(self.st, self.time)
+
+    @property
+    def asleep(self) -> np.ndarray:
+        return self.arr.asleep != c.AWAKE
 
     def measure(self) -> dict:
         x, y, vx, vy = self.state()
-        F, mob = self.F, self.mobile
-        m = F[:, c.M]
-        a = F[:, c.A]
+        st, mob = self.arr, self.mobile
+        m = st.m
         q = self.scene.grains.inertia_factor
         return {"t": self.time,
                 "flux": float(np.sum(m[mob] * vx[mob]) / self.width),
                 "kinetic_energy": float(0.5 * np.sum(m[mob] * (vx[mob] ** 2 + vy[mob] ** 2))),
-                "rotational_energy": float(0.5 * np.sum(q * m[mob] * a[mob] ** 2
-                                                        * F[mob, c.W] ** 2)),
-                "pair_collisions": int(self.CNT[c.C_PAIR]),
-                "static_collisions": int(self.CNT[c.C_STATIC]),
-                "asleep": int(np.count_nonzero(self.S[:, c.ASLEEP])),
-                "virial": float(self.ACC[c.ACC_VIRIAL]),
-                "bed_surface": float(self.P[c.P_YS])}
+                "rotational_energy": float(0.5 * np.sum(q * m[mob] * st.a[mob] ** 2
+                                                        * st.w[mob] ** 2)),
+                "pair_collisions": int(st.cnt[c.C_PAIR]),
+                "static_collisions": int(st.cnt[c.C_STATIC]),
+                "asleep": int(np.count_nonzero(self.asleep)),
+                "virial": float(st.acc[0]),
+                "bed_surface": float(st.fl[0])}
 
     def check(self) -> None:
         """Overlaps beyond 1e-6 d and grains lost below the bottom are errors."""
-        count, i, j, worst = c.find_overlaps(self.F, self.S, self.P, self.IP, self.head, 1e-6,
-                                               self.time)
+        count, i, j, worst = c.find_overlaps(self.st, 1e-6, self.time)
         if count:
             raise OverlapError(f"{count} pairs of grains overlap at t = {self.time:.6g} t0, "
                                f"the worst ({i}, {j}) by {worst:.3g} d")
         if not self.scene.box.periodic_y and np.any(~self.mobile):
             x, y, vx, vy = self.state()
-            low = float(self.F[~self.mobile, c.Y].min()) - 2.0
+            low = float(self.arr.y[~self.mobile].min()) - 2.0
             lost = np.nonzero(self.mobile & (y < low))[0]
             if len(lost):
                 raise EngineError(f"{len(lost)} grains fell through the bottom by t = "
@@ -243,43 +207,25 @@ class Simulation:
 
     def remeasure_bed_surface(self) -> None:
         x, y, vx, vy = self.state()
-        self.P[c.P_YS] = bed_surface_height(y, 2 * self.F[:, c.A], self.width)
+        self.arr.fl[0] = bed_surface_height(y, 2 * self.arr.a, self.width)
 
     def snapshot(self) -> Snapshot:
         x, y, vx, vy = self.state()
-        return Snapshot(self.time, x, y, vx, vy, self.F[:, c.W].copy(), 2 * self.F[:, c.A],
-                        ~self.mobile, self.S[:, c.ASLEEP] != 0)
+        return Snapshot(self.time, x, y, vx, vy, self.arr.w.copy(), 2 * self.arr.a,
+                        ~self.mobile, self.asleep)
 
     @property
     def event_log(self) -> np.ndarray:
-        return self.LOG[: self.CNT[c.C_LOGN]].copy()
+        return self.arr.log[: self.arr.cnt[c.C_LOGN]].copy()
 
     @property
     def events(self) -> dict:
-        C = self.CNT
+        C = self.arr.cnt
         return {"pair": int(C[c.C_PAIR]), "fixed": int(C[c.C_STATIC]), "cell": int(C[c.C_CELL]),
                 "lid": int(C[c.C_LIDHIT]), "stale": int(C[c.C_STALE]),
-                "tc_elastic": int(C[c.C_TC]), "wake": int(C[c.C_WAKE]),
-                "sleep": int(C[c.C_SLEEP]), "drag_updates": int(C[c.C_DRAG])}
-
-
-@numba.njit(cache=True)
-def _predict_all(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, now):
-    for i in range(F.shape[0]):
-        if not c.is_static(S, i):
-            c.predict(F, S, P, IP, EVT, EVK, EVP, EVC, heap, hpos, head, i, now, False)
-
-
-@numba.njit(cache=True)
-def _state_at(F, S, t, g):
-    n = F.shape[0]
-    x = np.empty(n)
-    y = np.empty(n)
-    vx = np.empty(n)
-    vy = np.empty(n)
-    for i in range(n):
-        x[i], y[i], vx[i], vy[i] = c.pos_at(F, S, i, t, g)
-    return x, y, vx, vy
+                "tc_elastic": int(C[c.C_TC]), "speed_elastic": int(C[c.C_SOFT]),
+                "wake": int(C[c.C_WAKE]), "sleep": int(C[c.C_SLEEP]),
+                "drag_updates": int(C[c.C_DRAG])}
 
 
 def _maxwell(mass, mobile, kT, seed):
@@ -380,8 +326,8 @@ def _gas_summary(scene: Scene, sim: Simulation, frame: pd.DataFrame) -> dict:
     z = 1.0 + dvir / (2.0 * dt * n * kT_mid)
     z_mean, z_err, _ = blocking_error(z)
     area = sim.width * scene.height
-    phi = float(np.sum(np.pi * sim.F[sim.mobile, c.A] ** 2) / area)
-    pairs = sim.CNT[c.C_PAIR]
+    phi = float(np.sum(np.pi * sim.arr.a[sim.mobile] ** 2) / area)
+    pairs = sim.arr.cnt[c.C_PAIR]
     return {"area_fraction": phi, "kinetic_temperature": float(np.mean(kT_series)),
             "kinetic_temperature_definition": "k T = E_translational / N (2 degrees of freedom)",
             "compressibility_Z": z_mean, "compressibility_Z_err": z_err,

@@ -206,6 +206,16 @@ def fall_time(y, vy, g, level):
         (vy + math.sqrt(vy * vy + 2.0 * g * dy)) / g
 
 
+@numba.njit(cache=True, inline="always")
+def escape_energy(rx, ry, sigma, ax, g):
+    """Energy per unit mass that a grain at r = (rx, ry) from a static support
+    (contact distance sigma) needs to roll over that support's top under a
+    uniform load a = (ax, -g): with the potential U(r) = -a.r, the top of the
+    support's circle of contact is at -sigma a/|a|, so the barrier is
+    U(top) - U(r) = a.r + sigma |a| (>= 0 on the circle)."""
+    return ax * rx - g * ry + sigma * math.sqrt(ax * ax + g * g)
+
+
 @numba.njit(cache=True)
 def collide(vxi, vyi, wi, ai, inv_mi, vxj, vyj, wj, aj, inv_mj, nx, ny, q, r, mu, beta0):
     """The rough collision rule of MODEL.md (Walton; Foerster et al. 1994).
