@@ -1,4 +1,4 @@
-"""Command line: pycoupling run | scenes | sweep | bench."""
+"""Command line: pycoupling run | scenes | sweep | collide | bench."""
 from __future__ import annotations
 
 import argparse
@@ -36,6 +36,39 @@ def _sweep(args: argparse.Namespace) -> int:
     return sweep_main(args)
 
 
+def _floats(option: str, text: str) -> list[float]:
+    from .impacts import ImpactInputError
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ImpactInputError(f"{option} {text!r}: expected numbers separated by commas, "
+                               "e.g. 0.1,1,10") from None
+
+
+def _collide(args: argparse.Namespace) -> int:
+    import shlex
+
+    import pandas as pd
+
+    from .impacts import (DEFAULT_SPEEDS, DEFAULT_TAN_PSI, ImpactInputError, collide,
+                          impact_series)
+    command = shlex.join(["pycoupling"] + args.argv)
+    try:
+        speeds = _floats("--speeds", args.speeds) if args.speeds else DEFAULT_SPEEDS
+        tan_psi = _floats("--tan-psi", args.tan_psi) if args.tan_psi else DEFAULT_TAN_PSI
+        impacts = impact_series(speeds, tan_psi)
+        compare = pd.read_csv(args.compare) if args.compare else None
+        scene = load_scene(args.scene, list(args.set or []))
+        summary = collide(scene, args.engine, args.out, impacts, compare, args.fit, command)
+    except (ImpactInputError, OSError) as exc:
+        print(f"pycoupling collide: bad input: {exc}", file=sys.stderr)
+        return 2
+    print(f"collide {args.engine} {scene.name}: {summary['n_impacts']} impacts in "
+          f"{summary['wall_time_s']:.1f} s, {summary['contacts_not_ended']} contacts not ended "
+          f"-> {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pycoupling", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -59,7 +92,25 @@ def main(argv: list[str] | None = None) -> int:
     sweep.add_argument("--retry-failed", action="store_true",
                        help="redo failed runs too (default: keep them, listed in the report)")
     sweep.set_defaults(func=_sweep)
+    collide = sub.add_parser("collide", help="binary impacts of two mean grains (no fluid, no "
+                             "gravity): e_n and beta against angle and speed")
+    collide.add_argument("scene", help="a scene TOML file or a shipped scene name")
+    collide.add_argument("--engine", choices=("edmd", "liggghts"), required=True)
+    collide.add_argument("--out", required=True, help="output folder")
+    collide.add_argument("--set", action="append", metavar="KEY=VALUE",
+                         help="override a scene value by its dotted key")
+    collide.add_argument("--speeds", help="impact speeds |g| in sqrt(g d), comma-separated "
+                         "(default 0.1,1,10)")
+    collide.add_argument("--tan-psi", help="tan psi = |g_t|/|g_n| values, comma-separated "
+                         "(psi in [0, 90) degrees; default 0 to 20)")
+    collide.add_argument("--fit", choices=("walton", "liggghts", "both"),
+                         help="with --engine liggghts: fit Walton's rule to the impacts "
+                         "(walton), LIGGGHTS' settings to Walton's rule (liggghts), or both; "
+                         "writes DIR/match.toml")
+    collide.add_argument("--compare", help="another collide run's collisions.csv to draw too")
+    collide.set_defaults(func=_collide)
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return args.func(args)
     except SceneError as exc:

@@ -260,6 +260,9 @@ class Edmd:
     (below about 1e-7 t0 the gaps of a bounce, v^2 / 2g, approach the
     round-off of positions of order 100 d; with the TC model on and
     tc > collapse_interval such collisions are elastic and never flagged).
+    match: 'none' (Walton's rule with the [grains] coefficients) or the name of
+    a shipped collision match, e.g. 'liggghts' (r, mu, beta0 fitted to
+    LIGGGHTS' binary impacts; pycoupling.matching, pycoupling/matches/).
     """
     tc: float = 1e-4
     dt_drag: float = 0.01
@@ -268,6 +271,7 @@ class Edmd:
     sleep_time: float = 0.1
     temperature: float = 1.0
     collapse_interval: float = 1e-7
+    match: str = "none"
 
     def validate(self) -> None:
         _non_negative("edmd.tc", self.tc)
@@ -279,6 +283,7 @@ class Edmd:
         _non_negative("edmd.temperature", self.temperature)
         _check(_is_number(self.collapse_interval) and 0 < self.collapse_interval < 1e-3,
                "edmd.collapse_interval", self.collapse_interval, "a number in (0, 1e-3) t0")
+        _choice("edmd.match", self.match, ("none", "liggghts"))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""Shipped collision matches (TOML files, see pycoupling.matching)."""
