@@ -229,7 +229,8 @@ def impact_chart(frame: pd.DataFrame, path: Path, rules: dict[str, dict], title:
     right.set_xlabel("impact speed |g| (sqrt(g d))")
     right.set_ylabel("head-on e_n")
     right.set_ylim(0, 1.05)
-    right.legend(fontsize=7, loc="lower left")
+    if len(head_on):
+        right.legend(fontsize=7, loc="lower left")
     handles, labels = left.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False,
                bbox_to_anchor=(0.5, -0.02 - 0.035 * (len(labels) // 4)))
