@@ -57,10 +57,13 @@ def _collide(args: argparse.Namespace) -> int:
         speeds = _floats("--speeds", args.speeds) if args.speeds else DEFAULT_SPEEDS
         tan_psi = _floats("--tan-psi", args.tan_psi) if args.tan_psi else DEFAULT_TAN_PSI
         impacts = impact_series(speeds, tan_psi)
-        compare = pd.read_csv(args.compare) if args.compare else None
+        try:
+            compare = pd.read_csv(args.compare) if args.compare else None
+        except (OSError, ValueError) as exc:
+            raise ImpactInputError(f"--compare {args.compare}: {exc}") from None
         scene = load_scene(args.scene, list(args.set or []))
         summary = collide(scene, args.engine, args.out, impacts, compare, args.fit, command)
-    except (ImpactInputError, OSError) as exc:
+    except ImpactInputError as exc:
         print(f"pycoupling collide: bad input: {exc}", file=sys.stderr)
         return 2
     print(f"collide {args.engine} {scene.name}: {summary['n_impacts']} impacts in "

@@ -1,7 +1,8 @@
 """Binary impacts of two mean grains in either engine (``pycoupling collide``).
 
-Each impact shoots grain i at grain j (a mobile mean grain, or a fixed one)
-without fluid or gravity, with no spin before, and measures the normal and
+Each impact shoots grain i at grain j, both of the mean diameter d (j mobile,
+or fixed), whatever the scene's size distribution, without fluid or gravity,
+with no spin before, and measures the normal and
 tangential restitution e_n and beta (definitions in analysis.impacts).
 Geometry, in scene units: at first contact n = (1, 0) points from j to i
 and t = (0, 1); the relative velocity before is
@@ -13,16 +14,19 @@ alone against a fixed grain.  `speed` is |g|.
   through its event loop until after the one collision; contact_time and
   max_overlap are 0 (hard grains).  edmd.match applies (pycoupling.matching).
 - liggghts: all impacts in one LIGGGHTS run (``build_impact_deck``: pairs
-  IMPACT_SPACING apart along x; each pair closes its gap half a step after
-  step CONTACT_STEP), dumped every step at full precision; contact start and
+  spaced along x further apart than any grain travels during the run; each
+  pair closes its gap half a step after step CONTACT_STEP), dumped every step
+  at full precision; contact start and
   end are the zero crossings of the overlap, interpolated linearly between
   steps.  An impact whose contact has not ended by the end of the run has
   contact_ended = False and no e_n, beta (NaN).  The run lasts RUN_MARGIN times
   the longest expected contact (pycoupling.liggghts.units).
 
-Order of ``collide``: check the input (ImpactInputError, before anything
-runs), run the engine, write DIR/collisions.csv, DIR/summary.json and
-DIR/collisions.png.
+``collide`` checks all input first (ImpactInputError, SceneError), then runs
+the engine and writes its files (see its docstring).  The matched
+parameters (``--fit``): ``fit_forward`` (Walton's rule closest to LIGGGHTS)
+and ``fit_reverse`` (LIGGGHTS' settings closest to Walton's rule), written
+by ``match_text`` in the format that pycoupling.matching reads.
 """
 from __future__ import annotations
 
@@ -33,6 +37,7 @@ import string
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -42,6 +47,9 @@ from .bed import Bed
 from .errors import EngineError
 from .results import write_atomic, write_json
 from .scene import Scene
+
+if TYPE_CHECKING:
+    from .liggghts.units import Contact, Units
 
 ENGINES = ("edmd", "liggghts")
 TARGETS = ("grain", "fixed")
@@ -55,12 +63,18 @@ RUN_MARGIN = 3.0
 CONTACT_STEP = 2
 #: relative travel, in d, of an event-driven pair before it touches
 EDMD_APPROACH = 0.25
+#: LIGGGHTS' largest Young's modulus in SI units without 'hard_particles yes'
+#: (src/global_properties.cpp: "youngsModulus <= 1e9 required"); short contacts
+#: (liggghts.t_contact below about 0.004 t0 for d = 1 mm) need it
+HARD_PARTICLES_PA = 1e9
 #: box width (d) of the two-grain event-driven runs
 EDMD_BOX = 10.0
 CSV_FILE = "collisions.csv"
 CHART_FILE = "collisions.png"
 SUMMARY_FILE = "summary.json"
 LIGGGHTS_DIR = "liggghts"
+#: the columns that the chart needs from a --compare table
+CHART_COLUMNS = ("engine", "target", "speed", "tan_psi", "e_n", "beta", "contact_ended")
 DUMP_FILE = "impacts.dump"
 COLUMNS = ["engine", "target", "speed", "tan_psi", "psi_deg", "g_n", "g_t", "g_n_after",
            "g_t_after", "e_n", "beta", "e_n_exit", "contact_time", "max_overlap",
@@ -208,8 +222,8 @@ class ImpactDeck:
     t_contact_start: float
     ids: np.ndarray
     n_atoms: int
-    units: object
-    contact: object
+    units: "Units"
+    contact: "Contact"
     meta: dict = field(default_factory=dict)
 
 
@@ -294,6 +308,8 @@ def build_impact_deck(scene: Scene, impacts: list[Impact]) -> ImpactDeck:
         characteristic_velocity=_num(contact.characteristic_velocity_m_s))
     if contact.youngs_modulus < SOFT_PARTICLES_PA:
         block = "soft_particles  yes\n" + block
+    elif contact.youngs_modulus > HARD_PARTICLES_PA:
+        block = "hard_particles  yes\n" + block
     deck = _Template((TEMPLATES / "impact.in").read_text()).substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density), t0=_num(units.time_s),
         v0=_num(units.velocity_m_s), n_impacts=len(impacts), spacing=f"{spacing:g}",
@@ -407,7 +423,8 @@ def walton_parameters(scene: Scene) -> dict:
     return {"r": g.restitution, "mu": g.friction, "beta0": g.beta0, "q": g.inertia_factor}
 
 
-def run_impacts(scene: Scene, engine: str, impacts: list[Impact], out: Path) -> tuple[pd.DataFrame, dict]:
+def run_impacts(scene: Scene, engine: str, impacts: list[Impact],
+                out: Path) -> tuple[pd.DataFrame, dict]:
     """The impacts on one engine: (table, meta)."""
     if engine == "edmd":
         return edmd_impacts(scene, impacts), {}
@@ -452,6 +469,11 @@ def collide(scene: Scene, engine: str, out: str | Path, impacts: list[Impact],
     if engine not in ENGINES:
         raise ImpactInputError(f"engine = {engine!r} is not allowed: one of {', '.join(ENGINES)}")
     check_fit(engine, fit, impacts)
+    if compare is not None:
+        missing = sorted(set(CHART_COLUMNS) - set(compare.columns))
+        if missing:
+            raise ImpactInputError(f"--compare table lacks the columns {', '.join(missing)}: "
+                                   f"give the {CSV_FILE} of another collide run")
     if engine == "liggghts":
         check_liggghts_impacts(scene, impacts)
     else:

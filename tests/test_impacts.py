@@ -44,7 +44,8 @@ def test_edmd_reproduces_walton_exactly(mass_model, q, r, mu, beta0):
     np.testing.assert_allclose(oblique["beta"], expected, rtol=0, atol=1e-12)
     # both branches are exercised: sticking below the threshold, sliding above
     threshold = sliding_threshold(r, mu, beta0, q)
-    assert (oblique["tan_psi"] < threshold).sum() >= 3 and (oblique["tan_psi"] > threshold).sum() >= 3
+    assert (oblique["tan_psi"] < threshold).sum() >= 3
+    assert (oblique["tan_psi"] > threshold).sum() >= 3
     assert np.all(frame["contact_time"] == 0) and np.all(frame["max_overlap"] == 0)
     assert frame["contact_ended"].all() and (frame["q"] == q).all()
 
@@ -123,6 +124,7 @@ def test_bad_impacts_are_refused(speeds, tan_psi, targets, text):
     (["--engine", "liggghts", "--fit", "walton", "--speeds", "0.1"], "at speed 1"),
     (["--engine", "edmd", "--set", "edmd.match=liggghts"], "grains.mass_model"),
     (["--engine", "edmd", "--set", "edmd.match=other"], "edmd.match"),
+    (["--engine", "edmd", "--compare", "/nonexistent/collisions.csv"], "--compare"),
 ])
 def test_cli_bad_input_exits_2_before_running(tmp_path, capsys, args, text):
     out = tmp_path / "out"
@@ -182,6 +184,20 @@ def test_impact_deck_pairs_touch_at_the_set_time():
     reach = max(i.speed for i in impacts) * run_time
     assert deck.spacing > 1.0 + 2.0 * reach
     assert "in.impacts" in deck.files and "dump" in deck.files["in.impacts"]
+
+
+@pytest.mark.parametrize("t_contact,line", [(0.01, None), (0.0025, "hard_particles  yes"),
+                                            (0.3, "soft_particles  yes")])
+def test_impact_deck_allows_the_contact_stiffness(t_contact, line):
+    """LIGGGHTS refuses Y > 1 GPa or < 5 MPa in SI units unless told (the
+    short contacts of the hard-limit study, and very soft grains)."""
+    deck = imp.build_impact_deck(_scene(f"liggghts.t_contact={t_contact}"),
+                                 imp.impact_series(speeds=[1.0], tan_psi=[0.0]))
+    text = deck.files["in.impacts"]
+    if line is None:
+        assert "hard_particles" not in text and "soft_particles" not in text
+    else:
+        assert line in text
 
 
 def _fake_dump(path, steps, rows):
