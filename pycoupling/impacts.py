@@ -171,7 +171,6 @@ def edmd_impact_scene(scene: Scene) -> Scene:
 
 def edmd_impacts(scene: Scene, impacts: list[Impact]) -> pd.DataFrame:
     """Each impact as a two-grain Simulation (module docstring)."""
-    from .edmd import core
     from .edmd.engine import Simulation
 
     run_scene = edmd_impact_scene(scene)
@@ -194,7 +193,7 @@ def edmd_impacts(scene: Scene, impacts: list[Impact]) -> pd.DataFrame:
             raise EngineError(f"the event-driven impact {imp} had {events['pair']} pair and "
                               f"{events['fixed']} fixed-grain collisions, expected one")
         _, _, vx, vy = sim.state()
-        w = sim.F[:, core.W]
+        w = sim.spin
         dv = np.array([vx[0] - vx[1], vy[0] - vy[1]])
         rows.append(_row("edmd", imp, dv, w[0], w[1], q, 0.0, 0.0, True, 0.0))
     return pd.DataFrame(rows, columns=COLUMNS)

@@ -172,6 +172,11 @@ class Simulation:
         return c.state_at(self.st, self.time)
 
     @property
+    def spin(self) -> np.ndarray:
+        """omega_z of every grain (constant between collisions)."""
+        return self.arr.w.copy()
+
+    @property
     def asleep(self) -> np.ndarray:
         return self.arr.asleep != c.AWAKE
 
@@ -211,7 +216,7 @@ class Simulation:
 
     def snapshot(self) -> Snapshot:
         x, y, vx, vy = self.state()
-        return Snapshot(self.time, x, y, vx, vy, self.arr.w.copy(), 2 * self.arr.a,
+        return Snapshot(self.time, x, y, vx, vy, self.spin, 2 * self.arr.a,
                         ~self.mobile, self.asleep)
 
     @property
