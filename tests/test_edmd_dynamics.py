@@ -234,3 +234,46 @@ def test_elastic_bed_under_gravity_conserves_energy():
         sim.check()
     assert sim.events["fixed"] > 10_000  # the bottom row took part
     assert abs(energy() - e0) / e0 < 1e-9
+
+
+N_BED_EVENTS = 400
+
+
+@pytest.mark.parametrize("elastic_speed", [0.0, 0.01])
+def test_fast_engine_matches_naive_reference_over_a_bed_with_drag_and_sleep(elastic_speed):
+    """A small deposited bed under a strong log profile, with the drag's
+    updates, sleeping grains (held, slow or trapped), wake-ups by hits and
+    their cascades: the engine with cells, queue, lazy local times and an
+    awake list gives the same collisions as the all-pairs reference that
+    restates those rules, for a few hundred events."""
+    from pycoupling.bed import build_bed
+    scene = load_scene("saltation-log", ["box.width=8", "bed.n_grains=30", "fluid.u_star=0.5",
+                                         "grains.mass_model=sphere", "edmd.tc=1e-4",
+                                         f"edmd.elastic_speed={elastic_speed}"])
+    bed = build_bed(scene)
+    sim = Simulation(scene, bed, log_events=N_BED_EVENTS)
+    x0, y0, _, _ = sim.state()
+    asleep0 = sim.asleep.copy()
+    dt = scene.edmd.dt_drag
+    k = 1
+    while len(sim.event_log) < N_BED_EVENTS and k < 100_000:
+        sim.run_until(k * dt)
+        sim.drag_and_sleep(dt, True)
+        k += 1
+    log = sim.event_log
+    assert len(log) == N_BED_EVENTS
+    assert sim.events["wake"] > 0 and sim.events["sleep"] > asleep0.sum()  # both exercised
+    g = scene.grains
+    ref = reference_events(x0, y0, np.zeros(bed.n), np.zeros(bed.n), np.zeros(bed.n),
+                           bed.diameter / 2, bed.diameter ** 3, bed.fixed, 8.0, 1.0,
+                           g.restitution, g.friction, g.beta0, g.inertia_factor, 1e-4,
+                           N_BED_EVENTS, fluid=scene.fluid, dt_drag=dt,
+                           sleep=(scene.edmd.sleep_velocity, scene.edmd.sleep_margin),
+                           elastic_speed=elastic_speed, y_s=sim.y_surface)
+    for k, (t, i, j) in enumerate(ref):
+        ei, ej = int(log[k, 1]), int(log[k, 2])
+        assert (min(ei, ej), max(ei, ej)) == (i, j), f"event {k}"
+        # the two codes round differently, and chatter (two grains colliding every
+        # 1e-4 t0 under the TC model) amplifies the difference about linearly: 1e-9
+        # after 250 events, 4e-7 after 400 (partners part after about 550)
+        assert log[k, 0] == pytest.approx(t, rel=1e-6), f"event {k}"

@@ -546,11 +546,18 @@ def sleep_test(st, now):
             b = pocket(st, i, now, True)
             st.mark[i] = 0
             fall_asleep(st, i, now, b)
+    # the trapped ones against the supports as they are now, then all at once
+    nsleep = 0
     for m in range(ntrap):
         i = trapped[m]
         b = pocket(st, i, now, False)
         if b > 0.0 and st.energy[i] < st.sleep_margin * b:
-            fall_asleep(st, i, now, b)
+            st.energy[i] = b
+            trapped[nsleep] = i
+            nsleep += 1
+    for m in range(nsleep):
+        i = trapped[m]
+        fall_asleep(st, i, now, st.energy[i])
 
 
 @numba.njit(cache=True)

@@ -80,7 +80,8 @@ class Simulation:
         self.y_surface = y_surface
 
         L = bed.width
-        cell = 2.0 * float(a.max()) * (1.0 + 1e-9)
+        # cells hold every contact of the sleep test (core.CONTACT_GAP) in 3 x 3 cells
+        cell = (2.0 * float(a.max()) + c.CONTACT_GAP) * (1.0 + 1e-9)
         ncx = int(L // cell)
         if ncx < 3:
             raise EngineError(f"box.width = {L} is too narrow for the cell list: "

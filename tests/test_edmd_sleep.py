@@ -1,0 +1,109 @@
+"""Sleeping grains of the event-driven engine, on small exact cases: when a
+grain is held and what barrier it gets, when a hit wakes it, and the cascade
+through the grains it held (pycoupling.edmd.core, module docstring)."""
+import math
+
+import numpy as np
+import pytest
+
+from pycoupling.bed import Bed
+from pycoupling.edmd import core as c
+from pycoupling.edmd.engine import Simulation
+from pycoupling.scene import load_scene
+
+L = 10.0
+
+
+def _pocket_scene(*sets):
+    return load_scene("saltation-log", ["box.width=10", "grains.mass_model=disk",
+                                        "grains.size_distribution=monodisperse",
+                                        "fluid.profile=none", *sets])
+
+
+def _pocket(theta, extra=()):
+    """A grain resting on two fixed grains whose contact normals make +-theta
+    with the vertical (unit diameters), and any extra grains (x, y, fixed)."""
+    s = math.sin(theta)
+    x = [5.0 - s, 5.0 + s, 5.0]
+    y = [0.0, 0.0, math.cos(theta)]
+    fixed = [True, True, False]
+    for ex, ey, ef in extra:
+        x.append(ex)
+        y.append(ey)
+        fixed.append(ef)
+    return Bed(np.array(x), np.array(y), np.ones(len(x)), np.array(fixed), L)
+
+
+@pytest.mark.parametrize("theta_deg", [20.0, 35.0, 50.0])
+def test_a_grain_in_a_pocket_sleeps_with_the_barrier_of_its_supports(theta_deg):
+    """Under gravity alone the barrier over either support is the height the
+    grain must climb to its top: sigma g (1 - cos theta) per unit mass."""
+    theta = math.radians(theta_deg)
+    sim = Simulation(_pocket_scene(), _pocket(theta))  # at rest: the initial sleep
+    assert sim.asleep[2]
+    # the bed's opened contacts (engine.BED_LIFT) raise the grain by 1e-3 cos(theta)
+    expected = 1.0 * (1.0 - math.cos(theta)) - 1e-3 * math.cos(theta)
+    assert sim.arr.barrier[2] == pytest.approx(expected, rel=1e-6)
+
+
+@pytest.mark.parametrize("offset_deg", [-2.0, 2.0])
+def test_a_load_outside_the_cone_of_the_supports_is_not_held(offset_deg):
+    """The drag tilts the load by atan(a_x / g): a grain is held while the
+    load's direction lies inside the cone of its two contact normals, here
+    +-30 degrees, and not beyond (the drag taken at rest, at the height of the
+    grain's centre above the bed surface y_s = 0)."""
+    theta = math.radians(30.0)
+    tilt = theta + math.radians(offset_deg)
+    u_star = math.tan(tilt) * 0.4 / math.log(math.cos(theta) / (1.0 / 30.0))
+    scene = _pocket_scene("fluid.profile=log", f"fluid.u_star={u_star}")
+    sim = Simulation(scene, _pocket(theta), velocities=(np.zeros(3), np.zeros(3)),
+                     y_surface=0.0)
+    held = c.pocket(sim.st, 2, 0.0, False) >= 0.0
+    assert held == (offset_deg < 0)
+
+
+def _hit_from_above(speed_factor):
+    """A sleeping grain in a 30-degree pocket, hit head-on from straight above
+    by an equal grain that falls onto it.  As a free grain, a head-on hit of
+    smooth equal disks would give it (1 + r)/2 of the impact speed; the drop
+    height is set so that this carries speed_factor times its barrier.
+    Returns the simulation and the time of the hit."""
+    theta = math.radians(30.0)
+    scene = _pocket_scene("grains.friction=0")
+    r = scene.grains.restitution
+    barrier = 1.0 - math.cos(theta)  # sigma g (1 - cos theta), the grains touching exactly
+    v_hit = math.sqrt(2.0 * speed_factor * barrier) * 2.0 / (1.0 + r)
+    drop = 0.5 * v_hit ** 2
+    bed = _pocket(theta, extra=[(5.0, math.cos(theta) + 1.0 + drop, False)])
+    sim = Simulation(scene, bed, log_events=10, velocities=(np.zeros(4), np.zeros(4)))
+    c.fall_asleep(sim.st, 2, 0.0, c.pocket(sim.st, 2, 0.0, False))
+    assert sim.arr.barrier[2] == pytest.approx(barrier, rel=1e-12)
+    return sim, v_hit  # g = 1: the hit comes at t = v_hit
+
+
+@pytest.mark.parametrize("factor, wakes", [(0.9, False), (1.1, True)])
+def test_a_hit_wakes_a_grain_when_it_would_give_it_its_barrier(factor, wakes):
+    sim, t_hit = _hit_from_above(factor)
+    assert sim.asleep[2] and not sim.asleep[3]
+    sim.run_until(t_hit * (1 + 1e-9))
+    first = sim.event_log[0]
+    assert {int(first[1]), int(first[2])} == {2, 3}  # the hit (a woken grain then meets
+    assert first[0] == pytest.approx(t_hit, rel=1e-9)  # its supports at once)
+    assert sim.events["wake"] == (1 if wakes else 0)
+    assert sim.asleep[2] != wakes
+
+
+def test_a_woken_grain_wakes_the_grains_it_held():
+    """A column: a grain in a pocket with a second grain sleeping on top of it
+    (held by it and a fixed grain).  When the lower grain wakes, the upper one
+    loses a support and wakes with it; the fixed grains stay as they are."""
+    theta = math.radians(30.0)
+    s = math.sin(theta)
+    # a fixed grain beside the middle one, and a grain resting on both
+    bed = _pocket(theta, extra=[(5.0 + 2 * s, math.cos(theta), True),
+                                (5.0 + s, 2 * math.cos(theta), False)])
+    sim = Simulation(_pocket_scene(), bed)
+    assert sim.asleep[2] and sim.asleep[4]
+    c.wake(sim.st, 2, 0.0)
+    assert not sim.asleep[2] and not sim.asleep[4]
+    assert sim.events["wake"] == 2
