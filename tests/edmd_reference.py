@@ -59,12 +59,14 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
         ax = load(y[j])
         phi = math.atan2(g, -ax)
         left = right = None
+        contact_angles = []
         for k in range(n):
             if k == j or not supports[k]:
                 continue
             rx, ry = _wrap(x[j] - x[k], L), y[j] - y[k]
             if math.hypot(rx, ry) >= a[j] + a[k] + CONTACT_GAP:
                 continue
+            contact_angles.append(math.atan2(ry, rx))
             dphi = (math.atan2(ry, rx) - phi + math.pi) % (2 * math.pi) - math.pi
             if dphi == -math.pi:
                 dphi = math.pi
@@ -74,6 +76,11 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
                 right = (dphi, k)
         if left is None or right is None or left[0] - right[0] > math.pi:
             return -1.0
+        # caged: the contact normals leave no free direction (no gap of pi)
+        angles = sorted(angle for angle in contact_angles)
+        gaps = np.diff(angles + [angles[0] + 2 * math.pi])
+        if gaps.max() < math.pi:
+            return math.inf
         best = math.inf
         for _, k in (left, right):
             rx, ry = _wrap(x[j] - x[k], L), y[j] - y[k]
@@ -92,6 +99,9 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
         inv_m[i] = 0.0
         barrier[i] = max(b, 0.5 * v_sleep ** 2)
 
+    def touching(k, m):
+        return math.hypot(_wrap(x[k] - x[m], L), y[k] - y[m]) < a[k] + a[m] + CONTACT_GAP
+
     def wake(j):
         woken = {j}
         asleep[j] = False
@@ -106,6 +116,11 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
         for k in woken:
             inv_m[k] = 1.0 / mass[k]
             vx[k] = vy[k] = w[k] = 0.0
+        # the sleeping grains that touched a woken one keep their hold: a new barrier
+        sup = supports_static()
+        for m in range(n):
+            if asleep[m] and any(touching(k, m) for k in woken):
+                barrier[m] = max(pocket(m, sup), 0.5 * v_sleep ** 2)
 
     def sleep_test():
         mob = [i for i in range(n) if not static(i)]

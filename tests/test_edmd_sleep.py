@@ -107,3 +107,16 @@ def test_a_woken_grain_wakes_the_grains_it_held():
     c.wake(sim.st, 2, 0.0)
     assert not sim.asleep[2] and not sim.asleep[4]
     assert sim.events["wake"] == 2
+
+
+def test_a_grain_caged_by_static_neighbours_has_an_infinite_barrier():
+    """In a 30-degree pocket, with a fixed grain resting on top of it: the
+    three contact normals leave no free direction, so no hit can free it while
+    they stay; without the top grain the pocket is open upwards."""
+    theta = math.radians(30.0)
+    top = (5.0, math.cos(theta) + 1.0, True)
+    sim = Simulation(_pocket_scene(), _pocket(theta, extra=[top]),
+                     velocities=(np.zeros(4), np.zeros(4)))
+    assert c.pocket(sim.st, 2, 0.0, False) == math.inf
+    open_ = Simulation(_pocket_scene(), _pocket(theta), velocities=(np.zeros(3), np.zeros(3)))
+    assert c.pocket(open_.st, 2, 0.0, False) == pytest.approx(1.0 - math.cos(theta), rel=1e-12)

@@ -28,10 +28,12 @@ climb out of that pocket over either of the two supports that bracket the
 load (``pocket``).  At a drag update an awake grain falls asleep when it is
 held and either slow (speed and rim speed below sleep_velocity: slow grains
 holding each other fall asleep together) or trapped (kinetic energy below
-sleep_margin times its barrier).  A sleeping grain is an infinite mass and
+sleep_margin times its barrier; a grain caged by its static neighbours, which
+leave it no free direction, has an infinite barrier).  A sleeping grain is an infinite mass and
 feels no drag.  It wakes when a hit would give it, as a free grain, at least
 its barrier (never less than sleep_velocity^2 / 2), or when a neighbour that
-held it wakes (``wake``: a cascade through the grains that lose their hold).
+held it wakes (``wake``: a cascade through the grains that lose their hold;
+those in contact that keep it get their barrier anew).
 """
 from __future__ import annotations
 
@@ -393,8 +395,10 @@ def is_support(st, k, with_marked):
 def pocket(st, j, now, with_marked):
     """Whether grain j is held, and its barrier: -1 when its supports (static
     grains, and the marked ones with_marked, within CONTACT_GAP) do not have
-    its load in the cone of their normals; otherwise the energy per unit mass
-    it needs to climb out over either support that brackets the load (>= 0).
+    its load in the cone of their normals; INF when they cage it (their
+    normals leave no direction free: no gap of pi between them, so that it
+    cannot move while they stay); otherwise the energy per unit mass it
+    needs to climb out over either support that brackets the load (>= 0).
 
     The drag is taken at rest, where it is strongest (a moving grain feels
     less, so the energy E - a.r can only fall): at the support's top for the
@@ -404,7 +408,8 @@ def pocket(st, j, now, with_marked):
     xj, yj, _, _ = pos_at(st, j, now)
     ax = load_at(st, yj)
     phi = math.atan2(g, -ax)  # the direction the supports must push
-    best_l, best_r = 10.0, -10.0
+    best_l, best_r = 10.0, -10.0  # the contacts nearest the load on either side
+    far_l, far_r = -10.0, 10.0    # and farthest from it
     kl, kr = -1, -1
     for n in range(9):
         c = neighbour_cell(st, st.cx[j], st.cy[j], n)
@@ -425,9 +430,15 @@ def pocket(st, j, now, with_marked):
                         best_l, kl = dphi, k
                     if best_r < dphi <= 0.0:
                         best_r, kr = dphi, k
+                    if dphi >= 0.0:
+                        far_l = max(far_l, dphi)
+                    if dphi <= 0.0:
+                        far_r = min(far_r, dphi)
             k = st.nxt[k]
     if kl < 0 or kr < 0 or best_l - best_r > math.pi:
         return -1.0
+    if best_l - best_r < math.pi and far_r + 2.0 * math.pi - far_l < math.pi:
+        return INF
     barrier = INF
     for side in range(2):
         k = kl if side == 0 else kr
@@ -477,13 +488,23 @@ def fall_asleep(st, i, now, barrier):
     notify_static(st, i, now)
 
 
+@numba.njit(cache=True, inline="always")
+def touching(st, m, k):
+    rx, ry = separation(st, m, k, st.x[m], st.y[m], st.x[k], st.y[k])
+    return math.sqrt(rx * rx + ry * ry) < st.a[m] + st.a[k] + CONTACT_GAP
+
+
 @numba.njit(cache=True)
 def wake(st, j, now):
     """Wake the sleeping grain j at `now` (it becomes mobile, at rest), and
-    with it every sleeping grain that its supports stop holding."""
+    with it every sleeping grain that its supports stop holding; then the
+    sleeping grains that touched a woken one and keep their hold get their
+    barrier anew (perhaps no longer caged)."""
     stack = st.stack
+    woken = st.work
     stack[0] = j
     ns = 1
+    nw = 0
     st.asleep[j] = WAKING
     while ns > 0:
         ns -= 1
@@ -498,16 +519,31 @@ def wake(st, j, now):
         st.cnt[C_WAKE] += 1
         awake_add(st, k)
         predict(st, k, now)
+        woken[nw] = k
+        nw += 1
         for n in range(9):
             c = neighbour_cell(st, st.cx[k], st.cy[k], n)
             if c < 0:
                 continue
             m = st.head[c]
             while m >= 0:
-                if st.asleep[m] == ASLEEP and pocket(st, m, now, False) < 0.0:
+                if st.asleep[m] == ASLEEP and touching(st, m, k) and \
+                        pocket(st, m, now, False) < 0.0:
                     st.asleep[m] = WAKING
                     stack[ns] = m
                     ns += 1
+                m = st.nxt[m]
+    for q in range(nw):
+        k = woken[q]
+        for n in range(9):
+            c = neighbour_cell(st, st.cx[k], st.cy[k], n)
+            if c < 0:
+                continue
+            m = st.head[c]
+            while m >= 0:
+                if st.asleep[m] == ASLEEP and touching(st, m, k):
+                    st.barrier[m] = max(pocket(st, m, now, False),
+                                        0.5 * st.v_sleep * st.v_sleep)
                 m = st.nxt[m]
 
 
