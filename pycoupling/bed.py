@@ -336,17 +336,58 @@ def check_bed(bed: Bed, scene: Scene) -> None:
                          f"({len(ov)} overlapping pairs): allowed is at most 1e-9 d")
 
 
+BED_MARGIN = 2.0  # grains whose bottom lies within 2 mean diameters above h_1 are the bed
+
+
 def bed_surface_height(y: np.ndarray, diameter: np.ndarray, width: float,
                        resolution: float = 0.02) -> float:
     """y_s: where the horizontally averaged solid fraction falls to half its
-    bulk value (MODEL.md).  The bulk value is the median solid fraction over
-    the lower half of the occupied heights; y_s is the highest height above
-    the bulk where the fraction is still at least half of it."""
-    a = 0.5 * diameter
-    top = float(np.max(y + a))
+    bulk value (MODEL.md), in d.
+
+    Order of the computation:
+
+    1. Which grains are the bed.  The solid fraction, averaged over one mean
+       diameter (which smooths out the layering), has a dense core: the heights
+       where it reaches 3/4 of its maximum.  Going up from the lowest of them,
+       the first height where it drops below half the core's median is a
+       first estimate h_1 of the surface.  The bed is every grain whose bottom
+       lies at most ``BED_MARGIN`` = 2 mean diameters above h_1; grains higher
+       up are in transport (saltating or suspended).
+    2. The original definition on the bed's grains: the bulk value is the
+       median solid fraction over the second quarter of the bed's heights
+       [bottom + H/4, bottom + H/2] (H from the lowest grain bottom to the
+       highest grain top of the bed), and y_s is the highest height where
+       the fraction is still at least half of it.
+
+    Why two steps: the original rule alone took the bulk from the lower half of
+    *all* occupied heights.  When grains saltate far above a bed, that band lies
+    in the dilute cloud, the "bulk" fraction is nearly zero and y_s came out at
+    the top of the highest grain (42 d above the moving grains' mean height in
+    the default sweep's sheet flows).  Step 1 needs no such band: the core is
+    found from the maximum.  On a bed at rest every grain lies within the
+    margin (in deposited beds the highest resting centre is at most 1.73 d
+    above y_s, analysis/grain_stats.py), so step 2 then sees all grains and
+    gives exactly the original rule's value: the default fixed surface, taken
+    from the initial bed, has not moved (tests/test_bed_surface.py).
+    """
+    y = np.asarray(y, float)
+    a = 0.5 * np.asarray(diameter, float)
+    d_mean = 2.0 * float(np.mean(a))
     bottom = float(np.min(y - a))
+    top = float(np.max(y + a))
     heights = np.arange(bottom, top + resolution, resolution)
     phi = solid_fraction_profile(y, a, width, heights)
+    window = max(1, int(round(d_mean / resolution)))
+    smooth = np.convolve(phi, np.ones(window) / window, mode="same")
+    dense = smooth >= 0.75 * float(smooth.max())
+    first = int(np.argmax(dense))
+    core = float(np.median(smooth[dense]))
+    thin = np.nonzero(smooth[first:] < 0.5 * core)[0]
+    h1 = float(heights[first + thin[0]]) if len(thin) else top
+    bed = (y - a) <= h1 + BED_MARGIN * d_mean
+    top = float(np.max(y[bed] + a[bed]))
+    heights = np.arange(bottom, top + resolution, resolution)
+    phi = solid_fraction_profile(y[bed], a[bed], width, heights)
     lower = (heights > bottom + 0.25 * (top - bottom)) & (heights < bottom + 0.5 * (top - bottom))
     bulk = float(np.median(phi[lower])) if np.any(lower) else float(np.max(phi))
     above = np.nonzero(phi >= 0.5 * bulk)[0]
