@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from .stats import correlated_mean, statistical_inefficiency
 
@@ -284,3 +285,70 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
                       saturated=saturated, reasons=tuple(reasons),
                       extra_time=0.0 if saturated else float(extra), extra_time_rough=rough,
                       drift=drift, drift_error=drift_err, relaxation_time=relax)
+
+
+def continuation_plan(runs: pd.DataFrame, max_duration: float, keys=("engine", "profile", "u_star"),
+                      round_to: float = 0.0) -> pd.DataFrame:
+    """How much longer each run must be continued, from the saturation
+    verdicts of a point's replicas (one row per run, a pandas DataFrame).
+
+    runs: the columns ``keys`` (the point: its replicas share them), duration
+    (the run's length so far, t0), saturated and extra_time (as in
+    Saturation.as_row); optionally bed_exhausted (True: left as it is,
+    since a longer run of an exhausted bed measures the same depth-limited
+    flux).  max_duration: the cap on a run's total length, t0 (the sweep
+    file's).  round_to: continue by whole multiples of it (e.g. the output
+    interval; 0: not rounded).
+
+    Rule: a saturated run is not continued.  The unsaturated replicas of a
+    point are all continued to one target length, the longest that any of
+    them asks for (duration + extra_time): they are the same physics on other
+    beds, and a short series underestimates its own correlation and
+    relaxation times, so the longest request is the best estimate for each.
+    The target is capped at max_duration; a run already there stays as it is.
+
+    Returns a copy of runs with the columns continue_by (t0), new_duration and
+    continuation (text: 'saturated', 'continue', 'continue (capped at ...)',
+    'at the cap: ...', 'bed exhausted: not continued', 'no verdict').
+    """
+    if not max_duration > 0:
+        raise ValueError(f"max_duration = {max_duration} is not allowed: > 0")
+    missing = [c for c in list(keys) + ["duration", "saturated", "extra_time"]
+               if c not in runs.columns]
+    if missing:
+        raise ValueError(f"runs lack the columns {missing}")
+    out = runs.copy()
+    duration = out["duration"].to_numpy(float)
+    saturated = out["saturated"].fillna(False).astype(bool).to_numpy()
+    extra = out["extra_time"].to_numpy(float)
+    exhausted = out["bed_exhausted"].fillna(False).astype(bool).to_numpy() \
+        if "bed_exhausted" in out.columns else np.zeros(len(out), bool)
+    wanted = ~saturated & ~exhausted & np.isfinite(extra)
+    request = pd.Series(np.where(wanted, duration + np.where(wanted, extra, 0.0), np.nan),
+                        index=out.index)
+    target = request.groupby([out[k] for k in keys], dropna=False).transform("max").to_numpy()
+    continue_by = np.zeros(len(out))
+    status = np.full(len(out), "saturated", dtype=object)
+    for i in range(len(out)):
+        if exhausted[i]:
+            status[i] = "bed exhausted: not continued"
+        elif saturated[i]:
+            continue
+        elif not np.isfinite(extra[i]):
+            status[i] = "no verdict"
+        elif duration[i] >= max_duration:
+            status[i] = (f"at the cap: left unsaturated (max_duration = {max_duration:g} t0 "
+                         f"reached; {target[i] - duration[i]:.4g} t0 more asked for)")
+        else:
+            goal = min(target[i], max_duration)
+            by = goal - duration[i]
+            if round_to > 0:
+                by = min(math.ceil(by / round_to - 1e-9) * round_to,
+                         math.floor((max_duration - duration[i]) / round_to + 1e-9) * round_to)
+            continue_by[i] = max(by, 0.0)
+            status[i] = "continue" if target[i] <= max_duration else \
+                f"continue (capped at max_duration = {max_duration:g} t0)"
+    out["continue_by"] = continue_by
+    out["new_duration"] = duration + continue_by
+    out["continuation"] = status
+    return out

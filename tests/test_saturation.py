@@ -5,10 +5,11 @@ correlation time), after an exponential transient mu - B exp(-t/T).
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.signal import lfilter
 
-from analysis.saturation import detect_saturation
+from analysis.saturation import continuation_plan, detect_saturation
 from analysis.stats import ar1_mean_variance
 
 MU, SIGMA, PHI, DT = 2.0, 0.3, 0.9, 0.5  # g = (1+phi)/(1-phi) = 19 samples
@@ -109,3 +110,29 @@ def test_settling_bed_below_flux_tolerance_is_at_rest():
     q = 1e-6 * np.exp(-t / 20) + 1e-8 * rng.normal(size=len(t))
     s = detect_saturation(t, q)
     assert s.saturated and abs(s.mean) < 1e-6
+
+
+def test_continuation_plan_for_replicas():
+    runs = pd.DataFrame({
+        "engine": "edmd", "profile": "log",
+        "u_star": [0.4, 0.4, 0.4, 0.5, 0.5, 0.6, 0.7],
+        "duration": [120.0, 120.0, 120.0, 120.0, 300.0, 120.0, 120.0],
+        "saturated": [True, False, False, False, False, False, False],
+        "extra_time": [0.0, 30.0, 80.0, 400.0, 50.0, float("nan"), 60.0],
+        "bed_exhausted": [False] * 6 + [True]})
+    plan = continuation_plan(runs, max_duration=300.0, round_to=0.25)
+    # u* = 0.4: the saturated replica stays; both others go to the longest request, 200 t0
+    assert plan["continue_by"].tolist()[:3] == [0.0, 80.0, 80.0]
+    assert plan["new_duration"].tolist()[:3] == [120.0, 200.0, 200.0]
+    assert plan["continuation"].tolist()[:3] == ["saturated", "continue", "continue"]
+    # u* = 0.5: asked 520 t0, capped at 300; the replica already at 300 stays, said so
+    assert plan.loc[3, "continue_by"] == 180.0 and "capped" in plan.loc[3, "continuation"]
+    assert plan.loc[4, "continue_by"] == 0.0
+    assert plan.loc[4, "continuation"].startswith("at the cap: left unsaturated")
+    assert plan.loc[5, "continuation"] == "no verdict" and plan.loc[5, "continue_by"] == 0.0
+    assert plan.loc[6, "continuation"] == "bed exhausted: not continued"
+    # rounding to the output interval: 30.1 t0 more becomes 30.25
+    one = runs.iloc[[1]].assign(extra_time=30.1)
+    assert continuation_plan(one, 300.0, round_to=0.25)["continue_by"].iloc[0] == 30.25
+    with pytest.raises(ValueError, match="max_duration = 0"):
+        continuation_plan(runs, 0.0)
