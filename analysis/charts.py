@@ -14,6 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib import ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
@@ -30,38 +31,151 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def flux_law_chart(points: pd.DataFrame, fits: dict, path: Path, title: str) -> Path:
-    """Q_s against u* for one profile, one series per engine, with the fitted
-    power laws.  points: engine, u_star, Q_s, Q_s_err, saturated.  fits:
-    {engine: FluxLawFit or None} (the free power law)."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+FORM_STYLE = {"power": "-", "alpha2": "--", "alpha3": "--", "crossover": "-.",
+              "bagnold": ":", "ho": ":"}
+EXCLUDED_MARKERS = ("X", "D", "P", "*", "h", "<")  # one per reason, open symbols
+
+
+def reason_category(text: str) -> str:
+    """The reason's head: 'not saturated (2 of 3); ...' -> 'not saturated',
+    'bed exhausted: only 1.6 layers ...' -> 'bed exhausted'."""
+    head = str(text).split(";")[0].split(":")[0].split(" (")[0].strip()
+    return head or "excluded"
+
+
+def _law_fits(entry) -> dict:
+    """{form: fit} from a FluxLawFit, a {form: FluxLawFit} dict or None."""
+    if entry is None:
+        return {}
+    if isinstance(entry, dict):
+        return {f: fit for f, fit in entry.items() if fit is not None}
+    return {entry.form: entry}
+
+
+def _fit_label(engine: str, fit) -> str:
+    if fit.form != "power":
+        return f"{engine}: {fit.form} fit"
+    lo, hi = fit.interval("u_t")
+    alo, ahi = fit.interval("alpha")
+    return (f"{engine}: u_t = {fit['u_t']:.3g} [{lo:.3g}, {hi:.3g}], "
+            f"alpha = {fit['alpha']:.2f} [{alo:.2f}, {ahi:.2f}]")
+
+
+def flux_law_chart(points: pd.DataFrame, fits: dict, path: Path, title: str,
+                   forms=("power",), mass_model: str = "sphere") -> Path:
+    """The figure of ``flux_law_figure``, written to path (PNG)."""
+    return _save(flux_law_figure(points, fits, title, forms, mass_model), path)
+
+
+def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power",),
+                    mass_model: str = "sphere"):
+    """Q_s against u* for one profile, one series per engine: a linear panel and
+    a log-log one, the fitted laws drawn over the fitted range.
+
+    points: one row per flux-law point (analysis.replicas.replica_points) or
+    per run, with the columns engine, u_star, Q_s, Q_s_err, and optionally
+    n_replicas (written beside each point) and excluded (why a point is left
+    out of the fit, '' if fitted); without ``excluded``, a row with saturated
+    False counts as excluded, 'not saturated'.  Excluded points are open
+    symbols, one symbol per reason (the reason's head, e.g. 'bed exhausted').
+    fits: {engine: FluxLawFit, {form: FluxLawFit} or None}; ``forms`` says
+    which forms to draw (95 % profile intervals of u_t and alpha in the
+    legend).  The log-log panel spans the measured points only; points with
+    Q_s <= 0 are marked on its lower edge.  Secondary axes give the Shields
+    number and the dimensionless flux Q* of MODEL.md for quartz sand in water
+    (linear panel) and in air (log panel); analysis.dimensionless states the
+    values assumed and their sources, repeated in the caption.
+    """
+    from .dimensionless import FLUIDS, assumptions_text, flux_factor, shields_number, \
+        u_star_from_shields
+
+    points = points.copy()
+    if "excluded" not in points.columns:
+        sat = points["saturated"].astype(bool) if "saturated" in points.columns \
+            else pd.Series(True, index=points.index)
+        points["excluded"] = np.where(sat, "", "not saturated")
+    points["excluded"] = points["excluded"].fillna("").astype(str)
+    points = points[np.isfinite(points["Q_s"].to_numpy(float))]
+    categories = sorted({reason_category(r) for r in points["excluded"] if r})
+    marker_of = {c: EXCLUDED_MARKERS[i % len(EXCLUDED_MARKERS)] for i, c in enumerate(categories)}
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.4))
+    positive = points[points["Q_s"] > 0]
     for engine, group in points.groupby("engine"):
-        style = ENGINE_STYLE.get(engine, dict(marker="^", label=engine))
+        style = ENGINE_STYLE.get(engine, dict(color="tab:green", marker="^", label=engine))
+        color = style.get("color")
+        used = group[group["excluded"] == ""]
         for ax in axes:
-            sat = group[group["saturated"].astype(bool)]
-            uns = group[~group["saturated"].astype(bool)]
-            ax.errorbar(sat["u_star"], sat["Q_s"], yerr=sat["Q_s_err"], ls="none",
+            ax.errorbar(used["u_star"], used["Q_s"], yerr=used["Q_s_err"], ls="none",
                         capsize=3, **style)
-            if len(uns):
-                ax.errorbar(uns["u_star"], uns["Q_s"], yerr=uns["Q_s_err"], ls="none",
-                            capsize=3, mfc="none", color=style.get("color"),
-                            marker=style.get("marker"), label=f"{engine}: not saturated")
-        fit = fits.get(engine)
-        if fit is not None and fit.ok and len(group):
-            u = np.linspace(0.0, float(group["u_star"].max()) * 1.05, 300)
-            label = (f"fit {engine}: u_t = {fit['u_t']:.3g}, alpha = {fit['alpha']:.2f} "
-                     f"+- {fit.error('alpha'):.2f}")
-            for ax in axes:
-                ax.plot(u, fit.predict(u), color=style.get("color"), lw=1, label=label)
-    axes[0].set_xlabel("u* / sqrt(g d)")
-    axes[0].set_ylabel("Q_s / (m / t0 d)")
-    axes[0].set_title(title)
-    axes[1].set_xscale("log")
-    axes[1].set_yscale("log")
-    axes[1].set_xlabel("u* / sqrt(g d)")
-    axes[1].set_title(title + " (log-log)")
-    axes[0].legend(fontsize=7)
-    return _save(fig, path)
+            for cat in categories:
+                ex = group[group["excluded"].map(reason_category) == cat]
+                if len(ex):
+                    ax.errorbar(ex["u_star"], ex["Q_s"], yerr=ex["Q_s_err"], ls="none",
+                                capsize=3, mfc="none", color=color, marker=marker_of[cat],
+                                ms=8, label=f"{engine}, left out: {cat}")
+            if "n_replicas" in group.columns:
+                for _, r in group.iterrows():
+                    if ax is axes[1] and r["Q_s"] <= 0:
+                        continue
+                    ax.annotate(f"{int(r['n_replicas'])}", (r["u_star"], r["Q_s"]),
+                                textcoords="offset points", xytext=(5, 4), fontsize=6,
+                                color=color)
+        for form, fit in _law_fits(fits.get(engine)).items():
+            if form not in forms or not fit.ok or not len(group):
+                continue
+            start = fit["u_t"] if "u_t" in fit.names else float(group["u_star"].min())
+            u = np.linspace(max(start, 0.0), float(group["u_star"].max()), 300)
+            q = fit.predict(u)
+            axes[0].plot(u, q, color=color, lw=1, ls=FORM_STYLE.get(form, "-"),
+                         label=_fit_label(engine, fit))
+            axes[1].plot(u, np.where(q > 0, q, np.nan), color=color, lw=1,
+                         ls=FORM_STYLE.get(form, "-"))
+    # the log-log panel spans what was measured, not the fitted curves' tails
+    ax = axes[1]
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    for axis in (ax.xaxis,):  # u* spans less than a decade: label it plainly
+        axis.set_major_formatter(ticker.FormatStrFormatter("%g"))
+        axis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
+    if len(positive):
+        lo = (positive["Q_s"] - positive["Q_s_err"].fillna(0)).where(lambda v: v > 0,
+                                                                     positive["Q_s"])
+        hi = positive["Q_s"] + positive["Q_s_err"].fillna(0)
+        y0, y1 = float(lo.min()) / 1.5, float(hi.max()) * 1.5
+        u_all = points["u_star"].to_numpy(float)
+        u_all = u_all[u_all > 0]
+        ax.set_xlim(float(u_all.min()) / 1.05, float(u_all.max()) * 1.05)
+        ax.set_ylim(y0, y1)
+        rest = points[points["Q_s"] <= 0]
+        if len(rest):
+            ax.plot(rest["u_star"], np.full(len(rest), y0), ls="none", marker="v",
+                    color="0.4", clip_on=False, label="Q_s = 0 (on the lower edge)")
+    else:
+        ax.text(0.5, 0.5, "no point with Q_s > 0", transform=ax.transAxes, ha="center")
+    for ax, fluid in zip(axes, [f for f in FLUIDS if f.name == "water"] +
+                         [f for f in FLUIDS if f.name == "air"]):
+        k = flux_factor(fluid, mass_model)
+        top = ax.secondary_xaxis("top", functions=(lambda u, f=fluid: shields_number(
+            np.clip(u, 0.0, None), f), lambda th, f=fluid: u_star_from_shields(th, f)))
+        top.set_xlabel(f"Shields number, quartz sand in {fluid.name}", fontsize=8)
+        right = ax.secondary_yaxis("right", functions=(lambda q, k=k: q * k,
+                                                       lambda qs, k=k: qs / k))
+        right.set_ylabel(f"Q*, quartz sand in {fluid.name}", fontsize=8)
+        ax.set_xlabel("u* / sqrt(g d)")
+        ax.set_ylabel("Q_s / (m / t0 d)")
+    axes[0].set_title(title, fontsize=10)
+    axes[1].set_title(title + " (log-log, measured range)", fontsize=10)
+    axes[0].set_xlim(left=0.0)
+    axes[0].set_ylim(bottom=min(0.0, float(points["Q_s"].min()) if len(points) else 0.0))
+    axes[0].legend(fontsize=6, loc="upper left")
+    handles, labels = axes[1].get_legend_handles_labels()
+    if handles:
+        axes[1].legend(fontsize=6, loc="upper left")
+    note = ("Numbers beside the points: replicas (beds) averaged. " if "n_replicas" in
+            points.columns else "") + "Secondary axes: " + assumptions_text(mass_model) + "."
+    fig.text(0.01, -0.02, note, fontsize=6.5, wrap=True, va="top")
+    fig.tight_layout()
+    return fig
 
 
 def timeseries_chart(series: list[tuple[str, pd.DataFrame, float, float, bool]],
