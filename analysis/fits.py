@@ -287,10 +287,11 @@ class _Data:
         """min over both shape parameters of chi^2 at A = value.  chi^2 is a
         quadratic in A at each theta, sum w q^2 - 2 A sum w S q + A^2 sum w S^2,
         so on a fixed 201 x 201 theta grid the minimum is a few array
-        operations; it is then refined twice on 21 x 21 grids spanning the best
-        point's neighbour cells (checked against a Nelder-Mead minimisation at
-        the interval ends: agreement to 1e-3 in chi^2, against a threshold of
-        3.84; the first grid alone was off by up to 0.6)."""
+        operations; it is then refined three times on 21 x 21 grids spanning
+        two cells either side of the best point (checked against a Nelder-Mead
+        minimisation at the interval ends of 60 fits: agreement to 5e-3 in
+        chi^2, against a threshold of 3.84; the first grid alone was off by up
+        to 0.6)."""
         if self._quadratic is None:
             grids = [self.grid(j, 201) for j in (1, 2)]
             mesh = [m.reshape(-1, 1) for m in np.meshgrid(*grids, indexing="ij")]

@@ -37,6 +37,23 @@ What is combined, and why:
   the run's own e_1, marked incomplete (``complete`` False), and its interval
   is infinite: no claim is made that the bed-to-bed scatter is small.
 
+Pooling the bed scatter over a flux law (``pool_bed_scatter``).  With 3
+replicas each point's error is itself uncertain by about 50 % (2 degrees of
+freedom), and a weighted fit on such errors gives a point whose scatter
+came out small by chance too much weight: on synthetic flux laws (6 points,
+3 replicas, 15 % bed scatter) the 95 % profile intervals of u_t and alpha
+then cover only 90-92 % of the time.  The relative bed scatter, sigma_b / Q,
+is pooled over the law's points instead,
+
+    c^2 = sum_j (n_j - 1) (s_j^2 - <e^2>_j) / m_j^2 / sum_j (n_j - 1),   c^2 >= 0,
+
+with sum_j (n_j - 1) degrees of freedom (12 for 6 points of 3), and each
+point's fit error is sqrt((c^2 m_j^2 + <e^2>_j) / n_j).  This assumes the
+relative scatter is alike at all u* of a law; where it is not (synthetic
+test: c growing as Q^-1/2 towards the threshold) the intervals over-cover
+(96-99 %) rather than under-cover.  Points that are excluded, at rest (m_j
+<= 0) or single take no part in c but get a fit error from it.
+
 Units are those of the values given (Q in mean-grain masses per t0 per d).
 """
 from __future__ import annotations
@@ -182,3 +199,36 @@ def replica_points(runs: pd.DataFrame, keys=POINT_KEYS, value: str = "Q_s",
                       f"{value}_within_err", "bed_scatter", "dof", f"{value}_lo", f"{value}_hi",
                       "complete", "excluded", "note"]
     return pd.DataFrame(rows, columns=columns)
+
+
+LAW_KEYS = ("engine", "profile")
+
+
+def pool_bed_scatter(points: pd.DataFrame, by=LAW_KEYS, value: str = "Q_s") -> pd.DataFrame:
+    """The points of ``replica_points`` with the relative bed scatter pooled
+    over each flux law (the groups ``by``; module notes).  Adds the columns
+    bed_scatter_rel (c, the pooled sigma_b / Q), pooled_dof and
+    ``{value}_err_fit``, the error the fit should use; ``{value}_err`` (the
+    point's own) is kept for tables and charts.  A law without any point of
+    2 or more replicas has c = NaN, and its fit errors are the points' own."""
+    out = points.copy()
+    out["bed_scatter_rel"] = math.nan
+    out["pooled_dof"] = 0
+    out[f"{value}_err_fit"] = out[f"{value}_err"]
+    for _, group in out.groupby(list(by), sort=False, dropna=False):
+        n = group["n_replicas"].to_numpy(float)
+        m = group[value].to_numpy(float)
+        s2 = group[f"{value}_scatter_err"].to_numpy(float) ** 2 * n
+        e2 = group[f"{value}_within_err"].to_numpy(float) ** 2 * n
+        use = ((group["excluded"].fillna("") == "").to_numpy() & (n >= 2) & (m > 0)
+               & np.isfinite(s2) & np.isfinite(e2))
+        dof = int(np.sum(n[use] - 1))
+        if dof == 0:
+            continue
+        c2 = max(0.0, float(np.sum((n[use] - 1) * (s2[use] - e2[use]) / m[use] ** 2)) / dof)
+        err = np.sqrt((c2 * m ** 2 + e2) / np.maximum(n, 1))
+        out.loc[group.index, "bed_scatter_rel"] = math.sqrt(c2)
+        out.loc[group.index, "pooled_dof"] = dof
+        out.loc[group.index, f"{value}_err_fit"] = np.where(np.isfinite(err), err,
+                                                           group[f"{value}_err"])
+    return out
