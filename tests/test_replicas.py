@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 from scipy import signal
 
-from analysis.replicas import combine_replicas, replica_points
+from analysis.replicas import combine_replicas, pool_bed_scatter, replica_points
 from analysis.stats import ar1_mean_variance, correlated_mean
 
 
@@ -124,3 +124,25 @@ def test_replica_points_table():
     assert not t.loc[0.6, "complete"] and t.loc[0.6, "Q_s_hi"] == math.inf
     with pytest.raises(ValueError, match="lack the columns"):
         replica_points(runs.drop(columns="Q_s_err"))
+
+
+def test_pooled_relative_bed_scatter_exact():
+    """Two points of 3 replicas: s^2 = 1 and 12 about means 2 and 12, runs' errors
+    0.1 and 1: c^2 = [2 (1 - 0.01) / 4 + 2 (12 - 1) / 144] / 4; a single replica
+    at u* = 0.6 takes no part but gets its fit error from c; another law is
+    pooled apart."""
+    runs = pd.DataFrame({
+        "engine": ["edmd"] * 7 + ["liggghts"] * 2, "profile": "log",
+        "u_star": [0.4] * 3 + [0.5] * 3 + [0.6] + [0.4] * 2,
+        "Q_s": [1.0, 2.0, 3.0, 10.0, 10.0, 16.0, 20.0, 1.0, 1.0],
+        "Q_s_err": [0.1] * 3 + [1.0] * 3 + [2.0] + [0.1] * 2})
+    pts = pool_bed_scatter(replica_points(runs, min_replicas=1)).set_index(["engine", "u_star"])
+    c2 = (2 * 0.99 / 4 + 2 * 11 / 144) / 4
+    e = pts.loc["edmd"]
+    assert e["bed_scatter_rel"].tolist() == pytest.approx([math.sqrt(c2)] * 3, rel=1e-12)
+    assert e["pooled_dof"].tolist() == [4, 4, 4]
+    assert e["Q_s_err_fit"].tolist() == pytest.approx(
+        [math.sqrt((c2 * 4 + 0.01) / 3), math.sqrt((c2 * 144 + 1) / 3),
+         math.sqrt(c2 * 400 + 4)], rel=1e-12)
+    lig = pts.loc[("liggghts", 0.4)]
+    assert lig["bed_scatter_rel"] == 0.0 and lig["Q_s_err_fit"] == pytest.approx(0.1 / math.sqrt(2))
