@@ -500,7 +500,8 @@ def fit_points(points: pd.DataFrame, forms=FORMS, value: str = "Q_s",
     return fit_all_forms(use["u_star"], use[value], use[error], forms)
 
 
-def _nested_test(restricted: FluxLawFit, free: FluxLawFit, constraints: int) -> tuple[float, float]:
+def _nested_test(restricted: FluxLawFit, free: FluxLawFit,
+                 constraints: int) -> tuple[float, float]:
     """Likelihood-ratio test of a form nested in the free power law: (delta chi^2,
     p-value), chi^2 with ``constraints`` degrees of freedom, or F when the free
     fit's reduced chi^2 exceeds 1 (the errors scaled as for the intervals)."""

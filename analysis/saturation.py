@@ -287,7 +287,8 @@ def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
                       drift=drift, drift_error=drift_err, relaxation_time=relax)
 
 
-def continuation_plan(runs: pd.DataFrame, max_duration: float, keys=("engine", "profile", "u_star"),
+def continuation_plan(runs: pd.DataFrame, max_duration: float,
+                      keys=("engine", "profile", "u_star"),
                       round_to: float = 0.0) -> pd.DataFrame:
     """How much longer each run must be continued, from the saturation
     verdicts of a point's replicas (one row per run, a pandas DataFrame).

@@ -90,7 +90,8 @@ def test_chart_marks_excluded_points_counts_replicas_and_keeps_log_axis_measured
 def test_chart_takes_the_report_s_per_run_table_and_single_fits(tmp_path):
     """The report's call today: one row per run with `saturated`, {engine: fit}."""
     runs = pd.DataFrame({"engine": ["edmd"] * 5, "u_star": [0.2, 0.3, 0.4, 0.5, 0.6],
-                         "Q_s": [0.0, 0.08, 0.3, 0.68, 1.2], "Q_s_err": [0.0, 0.01, 0.02, 0.03, 0.05],
+                         "Q_s": [0.0, 0.08, 0.3, 0.68, 1.2],
+                         "Q_s_err": [0.0, 0.01, 0.02, 0.03, 0.05],
                          "saturated": [True, True, True, False, True]})
     fit = fit_points(runs.assign(excluded=np.where(runs["saturated"], "", "x")),
                      forms=("power",))["power"]
