@@ -29,12 +29,13 @@ Order of ``bed_exhaustion``:
    bottom layer and at least one free layer at rest beneath the transport
    layer) while grains move, or when bottom_moving > ``max_bottom_moving``
    (default 5 %).  Measured on event-driven runs (parabolic profile, 20 d
-   box, snapshots every 0.5 t0, t >= 4 t0): 40 grains (2 layers) at u* = 3
-   and 4, 1.7 layers at rest, fluxes 4.8 and 11 against 17 for 300 grains at
-   u* = 3: exhausted; 60 grains at u* = 5: 1.7 layers, exhausted; 60 grains
-   at u* = 3: 2.1 to 2.2 layers, flux 18-21 (the 300-grain bed's within its
-   error): not exhausted; 120 grains at u* = 2 and 100 grains at log u* = 0.5:
-   4.9 to 5.9 layers, no bottom grain moved.  The thresholds are arguments;
+   box, snapshots every 0.5 t0, t >= 4 t0; fluxes: the runs' second-half
+   means): 40 grains (2 layers) at u* = 3 and 4, 1.7 layers at rest, fluxes
+   4.8 and 11, against 17 +- 2.5 for 300 grains in a 40 d box at u* = 3:
+   exhausted; 60 grains at u* = 5: 1.7 layers, exhausted; 60 grains at
+   u* = 3: 2.1 to 2.2 layers, fluxes 18.5 +- 2.5 and 21 +- 2 (two runs), as
+   deep a bed's: not exhausted; 120 grains at u* = 2 and 100 grains at log
+   u* = 0.5: 4.9 to 5.9 layers, no bottom grain moved.  The thresholds are arguments;
    the bed-depth study (issue 9, part 3) is what says how deep a bed must be
    for Q_s not to depend on it.
 

@@ -51,8 +51,11 @@ with sum_j (n_j - 1) degrees of freedom (12 for 6 points of 3), and each
 point's fit error is sqrt((c^2 m_j^2 + <e^2>_j) / n_j).  This assumes the
 relative scatter is alike at all u* of a law; where it is not (synthetic
 test: c growing as Q^-1/2 towards the threshold) the intervals over-cover
-(96-99 %) rather than under-cover.  Points that are excluded, at rest (m_j
-<= 0) or single take no part in c but get a fit error from it.
+(96-99 %) rather than under-cover.  Points that are excluded or single, and
+points whose flux is not well measured (m_j below 5 times the runs' own
+errors, as at rest or just above the threshold, where (s_j^2 - <e^2>_j) /
+m_j^2 is noise over a tiny m_j^2), take no part in c but get a fit error
+from it.
 
 Units are those of the values given (Q in mean-grain masses per t0 per d).
 """
@@ -202,6 +205,7 @@ def replica_points(runs: pd.DataFrame, keys=POINT_KEYS, value: str = "Q_s",
 
 
 LAW_KEYS = ("engine", "profile")
+POOL_MIN_SIGNIFICANCE = 5.0  # a point joins the pool if its flux exceeds 5 times its runs' errors
 
 
 def pool_bed_scatter(points: pd.DataFrame, by=LAW_KEYS, value: str = "Q_s") -> pd.DataFrame:
@@ -220,8 +224,10 @@ def pool_bed_scatter(points: pd.DataFrame, by=LAW_KEYS, value: str = "Q_s") -> p
         m = group[value].to_numpy(float)
         s2 = group[f"{value}_scatter_err"].to_numpy(float) ** 2 * n
         e2 = group[f"{value}_within_err"].to_numpy(float) ** 2 * n
-        use = ((group["excluded"].fillna("") == "").to_numpy() & (n >= 2) & (m > 0)
-               & np.isfinite(s2) & np.isfinite(e2))
+        # only points whose flux is well measured say anything about its relative
+        # scatter: near the threshold (s^2 - <e^2>) / m^2 is noise over a tiny m^2
+        use = ((group["excluded"].fillna("") == "").to_numpy() & (n >= 2)
+               & np.isfinite(s2) & np.isfinite(e2) & (m > POOL_MIN_SIGNIFICANCE * np.sqrt(e2)))
         dof = int(np.sum(n[use] - 1))
         if dof == 0:
             continue

@@ -146,3 +146,9 @@ def test_pooled_relative_bed_scatter_exact():
          math.sqrt(c2 * 400 + 4)], rel=1e-12)
     lig = pts.loc[("liggghts", 0.4)]
     assert lig["bed_scatter_rel"] == 0.0 and lig["Q_s_err_fit"] == pytest.approx(0.1 / math.sqrt(2))
+    # a point at the threshold (flux below 5 times its runs' errors) stays out of
+    # the pool: (s^2 - <e^2>) / m^2 = (3e-8 - 1e-6) / 1e-8 would drown the rest
+    near = pd.DataFrame({"engine": "edmd", "profile": "log", "u_star": [0.3] * 3,
+                         "Q_s": [0.0, 0.0, 3e-4], "Q_s_err": [1e-3] * 3})
+    pts = pool_bed_scatter(replica_points(pd.concat([runs.iloc[:6], near])))
+    assert pts["bed_scatter_rel"].iloc[0] == pytest.approx(math.sqrt(c2), rel=1e-12)
