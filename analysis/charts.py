@@ -1,9 +1,10 @@
 """Charts of a sweep (matplotlib, Agg backend, PNG).  Drawing only: every
-number shown is computed in analysis.report / saturation / fits.
+number shown is computed in analysis.report / saturation / fits / replicas /
+dimensionless.
 
 Each function takes plain tables (pandas DataFrames with the columns named
 in its docstring) and writes one PNG atomically (a temporary file renamed
-into place), returning its path.
+into place), returning its path; flux_law_figure returns the figure itself.
 """
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib import ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+from .dimensionless import (FLUIDS, assumptions_text, flux_factor, shields_number,  # noqa: E402
+                            u_star_from_shields)
 
 ENGINE_STYLE = {"edmd": dict(color="tab:blue", marker="o", label="event-driven (edmd)"),
                 "liggghts": dict(color="tab:red", marker="s", label="soft spheres (LIGGGHTS)")}
@@ -86,9 +90,6 @@ def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power"
     (linear panel) and in air (log panel); analysis.dimensionless states the
     values assumed and their sources, repeated in the caption.
     """
-    from .dimensionless import FLUIDS, assumptions_text, flux_factor, shields_number, \
-        u_star_from_shields
-
     points = points.copy()
     if "excluded" not in points.columns:
         sat = points["saturated"].astype(bool) if "saturated" in points.columns \
@@ -134,9 +135,9 @@ def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power"
     ax = axes[1]
     ax.set_xscale("log")
     ax.set_yscale("log")
-    for axis in (ax.xaxis,):  # u* spans less than a decade: label it plainly
-        axis.set_major_formatter(ticker.FormatStrFormatter("%g"))
-        axis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
+    # u* spans less than a decade: label it plainly
+    ax.xaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
     if len(positive):
         lo = (positive["Q_s"] - positive["Q_s_err"].fillna(0)).where(lambda v: v > 0,
                                                                      positive["Q_s"])

@@ -38,7 +38,13 @@ Order of ``fit_flux_law``:
    and Delta = F_{1,dof}(95 %) s^2 (the likelihood-ratio analogue of a
    t interval, t^2 = F_{1,dof}).  An interval that runs into a bound of its
    parameter stops there and says so (``at_bound``).  The intervals'
-   coverage is tested on synthetic data (tests/test_fits.py).
+   coverage is tested on synthetic data (tests/test_fits.py): nominal with
+   trusted errors, 96-98 % with the scaling.  (On those laws a Wald interval
+   value +- 1.96 s also covered 94.5-96 % of the time; what it gets wrong is
+   the shape: symmetric where chi^2 is not, reaching u_t < 0 or alpha below
+   its bound.)  The errors given should be the pooled ones of
+   analysis.replicas.pool_bed_scatter: with each point's own 3-replica
+   error as its weight the intervals cover only 90-92 %.
 """
 from __future__ import annotations
 
@@ -566,6 +572,10 @@ def compare_with_references(fits: dict[str, FluxLawFit], fluid_profile: str,
                          delta_chi2=d, constraints=1, p_value=pv,
                          consistent=bool(pv >= 1 - confidence),
                          note=f"free alpha = {free['alpha']:.3g} [{lo:.3g}, {hi:.3g}]")
+        elif free is None and form in ok:
+            power = fits.get("power")
+            extra["note"] = "no free exponent to compare: power fit " + \
+                (f"failed: {power.message}" if power is not None else "not fitted")
         row(f"original study (alpha = {alpha_ref:g})", form, **extra)
     if fluid_profile == "parabolic" and "crossover" in fits:
         extra = {}
