@@ -1,5 +1,5 @@
 """Charts of a sweep (matplotlib, Agg backend, PNG).  Drawing only: every
-number shown is computed in analysis.report / saturation / fits.
+number shown is computed elsewhere (analysis.saturation, fits, ...; pycoupling.report).
 
 Each function takes plain tables (pandas DataFrames with the columns named
 in its docstring) and writes one PNG atomically (a temporary file renamed
@@ -21,7 +21,8 @@ ENGINE_STYLE = {"edmd": dict(color="tab:blue", marker="o", label="event-driven (
                 "liggghts": dict(color="tab:red", marker="s", label="soft spheres (LIGGGHTS)")}
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Write `fig` as a PNG atomically and close it; returns the path."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
     fig.savefig(tmp, dpi=120, bbox_inches="tight")
@@ -61,7 +62,7 @@ def flux_law_chart(points: pd.DataFrame, fits: dict, path: Path, title: str) -> 
     axes[1].set_xlabel("u* / sqrt(g d)")
     axes[1].set_title(title + " (log-log)")
     axes[0].legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def timeseries_chart(series: list[tuple[str, pd.DataFrame, float, float, bool]],
@@ -80,7 +81,7 @@ def timeseries_chart(series: list[tuple[str, pd.DataFrame, float, float, bool]],
     ax.set_ylabel("Q / (m / t0 d)")
     ax.set_title(title + ": dashed, end of the transient; dotted, Q_s")
     ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def cross_code_chart(pairs: pd.DataFrame, path: Path) -> Path:
@@ -100,4 +101,4 @@ def cross_code_chart(pairs: pd.DataFrame, path: Path) -> Path:
         ax.set_title(f"cross-code ratio, {profile}")
     if not profiles:
         axes[0][0].text(0.5, 0.5, "no cross-code pairs", ha="center", va="center")
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .charts import _save, plt
+from .charts import plt, save_figure
 
 
 def _style(k: int, label: str) -> dict:
@@ -34,7 +34,7 @@ def velocity_pdf_chart(pdfs: list, path: Path, title: str) -> Path:
         ax.set_ylabel("PDF")
         ax.set_title(f"{title}: {c} of moving grains")
     axes[0].legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def mode_share_chart(series: list, path: Path, title: str) -> Path:
@@ -51,7 +51,7 @@ def mode_share_chart(series: list, path: Path, title: str) -> Path:
     ax.set_ylabel("share of the mobile grains")
     ax.set_title(title)
     ax.legend(fontsize=6, ncol=2)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def waiting_time_chart(samples: list, path: Path, title: str) -> Path:
@@ -74,7 +74,7 @@ def waiting_time_chart(samples: list, path: Path, title: str) -> Path:
     ax.set_title(title + " (dotted: snapshot interval)")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def segregation_chart(series: list, path: Path, title: str) -> Path:
@@ -98,4 +98,4 @@ def segregation_chart(series: list, path: Path, title: str) -> Path:
     axes[1].set_title("mean height by size class")
     axes[0].legend(fontsize=7)
     axes[1].legend(fontsize=6)
-    return _save(fig, path)
+    return save_figure(fig, path)

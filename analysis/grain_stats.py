@@ -14,9 +14,10 @@ Definitions (the defaults are arguments of ``GrainStatistics``):
   ones sleep below 0.02).  A grain at rest is a mobile grain that is not
   moving.
 - *Height* above the bed surface: h = y - y_s (grain centre).  y_s is
-  re-measured on every snapshot (``bed_surface='snapshot'``: the half-bulk
-  solid-fraction height of pycoupling.bed.bed_surface_height over all
-  grains, fixed ones included), or taken once from the run's summary
+  re-measured on every snapshot (``bed_surface='snapshot'``: the caller's
+  estimator ``surface_height(y, diameter, width)`` over all grains, fixed ones
+  included; the report passes pycoupling.bed.bed_surface_height, the
+  half-bulk solid-fraction height), or taken once from the run's summary
   (``'run'``: the y_s that the fluid used; from the initial bed).
 - *Hop*: a maximal spell of consecutive snapshots in which a grain moves.
 - *Saltation*: a hop during which the grain's centre rises above
@@ -197,11 +198,6 @@ def segregation_index(y: np.ndarray, classes: np.ndarray) -> float:
 
 
 # -- the analysis object ---------------------------------------------------------
-def _bed_surface(snap, width: float) -> float:
-    from pycoupling.bed import bed_surface_height
-    return bed_surface_height(snap.y, snap.diameter, width)
-
-
 class GrainStatistics:
     """Grain statistics of one run.  Order of ``compute``: stack the
     snapshots (mobile grains only), bed surface per snapshot, moving mask,
@@ -226,22 +222,13 @@ class GrainStatistics:
         self._results: dict | None = None
 
     # -- computing -------------------------------------------------------------
-    def compute_run(self, run_dir: str | Path, t_min: float = 0.0) -> "GrainStatistics":
-        """Read a run folder's snapshots and summary.json, then compute."""
-        from pycoupling.results import read_json
-        from pycoupling.scene import scene_from_dict
-        from pycoupling.snapshots import read_snapshots
-
-        run_dir = Path(run_dir)
-        summary = read_json(run_dir / "summary.json")
-        width = scene_from_dict(summary["scene"]).width
-        y_s = summary.get("bed_surface_height", summary.get("bed_surface"))
-        snaps = read_snapshots(run_dir)
-        return self.compute(snaps, width, None if y_s is None else float(y_s), t_min)
-
     def compute(self, snapshots, width: float, run_bed_surface: float | None = None,
-                t_min: float = 0.0) -> "GrainStatistics":
-        """Compute from a time-ordered list of pycoupling.snapshots.Snapshot."""
+                t_min: float = 0.0, surface_height=None) -> "GrainStatistics":
+        """Compute from a time-ordered list of snapshots (objects with the
+        fields of pycoupling.snapshots.Snapshot: t, x, y, vx, vy, diameter,
+        fixed) of a box `width` d wide.  run_bed_surface: the run's y_s, for
+        bed_surface='run'; surface_height(y, diameter, width) -> y_s: the
+        estimator applied to every snapshot for bed_surface='snapshot'."""
         if len(snapshots) < 1:
             raise ValueError("no snapshots: run with run.snapshot_interval > 0")
         first = snapshots[0]
@@ -258,7 +245,10 @@ class GrainStatistics:
                 raise ValueError("bed_surface = 'run' needs the run's bed surface height")
             y_s = np.full(len(t), float(run_bed_surface))
         else:
-            y_s = np.array([_bed_surface(s, width) for s in snapshots])
+            if surface_height is None:
+                raise ValueError("bed_surface = 'snapshot' needs surface_height, the estimator "
+                                 "of y_s (e.g. pycoupling.bed.bed_surface_height)")
+            y_s = np.array([surface_height(s.y, s.diameter, width) for s in snapshots])
         y = np.stack([s.y[mobile] for s in snapshots])
         vx = np.stack([s.vx[mobile] for s in snapshots])
         vy = np.stack([s.vy[mobile] for s in snapshots])

@@ -5,13 +5,15 @@ overlap of its last snapshot), in one of the categories below.
 Order of ``classify_outcome`` (the first that applies wins):
 
 1. no summary, or a run still marked running: 'missing';
-2. a failed run, by its error type and reason text (the engines' own
-   messages, pycoupling.edmd.engine and pycoupling.liggghts.engine/launch):
-   'refused' (LIGGGHTS' check before it starts: dt above 1/8 of the shortest
-   expected contact), 'collapse' (InelasticCollapseError), 'overlap'
-   (OverlapError), 'lost' (grains lost by LIGGGHTS or fallen through the
-   event-driven bottom), 'blowup' (kinetic energy above the watchdog's limit),
-   'timeout' (run.wall_time_limit), else 'failed';
+2. a failed run, by the name of the error class that the engine raised,
+   recorded in its summary.json as ``error_type`` (pycoupling.errors; never by
+   the message text): 'refused' (RefusedError: LIGGGHTS' check before it
+   starts, dt above 1/8 of the shortest expected contact), 'collapse'
+   (InelasticCollapseError), 'stall' (StallError: the clock stalled),
+   'overlap' (OverlapError), 'lost' (LostGrainsError: grains lost by LIGGGHTS
+   or fallen through the event-driven bottom), 'blowup' (BlowUpError: kinetic
+   energy above the watchdog's limit), 'timeout' (WallClockError:
+   run.wall_time_limit), else 'failed';
 3. a finished run: 'overlap' when its largest overlap exceeds
    OVERLAP_LIMIT (a fraction of the pair's mean diameter), 'wrong_flux' when
    its Q_s differs from the reference's by more than WRONG_FLUX_Z error bars
@@ -25,14 +27,18 @@ import math
 
 import numpy as np
 
-CATEGORIES = ("ok", "wrong_flux", "overlap", "collapse", "lost", "refused", "blowup",
+CATEGORIES = ("ok", "wrong_flux", "overlap", "collapse", "stall", "lost", "refused", "blowup",
               "timeout", "failed", "missing")
 CATEGORY_TEXT = {
     "ok": "ok", "wrong_flux": "wrong flux", "overlap": "large overlap",
-    "collapse": "inelastic collapse", "lost": "lost grains", "refused": "refused (dt check)",
-    "blowup": "blow-up", "timeout": "timeout", "failed": "other failure",
-    "missing": "not run",
+    "collapse": "inelastic collapse", "stall": "clock stalled", "lost": "lost grains",
+    "refused": "refused (dt check)", "blowup": "blow-up", "timeout": "timeout",
+    "failed": "other failure", "missing": "not run",
 }
+#: the category of a failed run by its error class (summary.json's error_type)
+ERROR_CATEGORY = {"RefusedError": "refused", "InelasticCollapseError": "collapse",
+                  "StallError": "stall", "OverlapError": "overlap", "LostGrainsError": "lost",
+                  "BlowUpError": "blowup", "WallClockError": "timeout"}
 #: a finished soft-sphere run whose largest overlap exceeds this fraction of
 #: the pair's mean diameter is not a granular packing any more (DEM practice
 #: keeps overlaps at about 1 %; 5 % leaves a margin for the dense bed's weight)
@@ -42,23 +48,8 @@ WRONG_FLUX_FRACTION = 0.10
 
 
 def failure_category(summary: dict) -> str:
-    """Category of a failed run from its error_type and reason (step 2)."""
-    kind = str(summary.get("error_type") or "")
-    reason = str(summary.get("reason") or "").lower()
-    if "time step too large" in reason:
-        return "refused"
-    if kind == "InelasticCollapseError" or "inelasticcollapseerror" in reason \
-            or "inelastic collapse" in reason:
-        return "collapse"
-    if kind == "OverlapError" or "overlaperror" in reason:
-        return "overlap"
-    if "grains were lost" in reason or "lost atoms" in reason or "fell through" in reason:
-        return "lost"
-    if "blew up" in reason:
-        return "blowup"
-    if "wall-clock limit" in reason or "timeout" in reason:
-        return "timeout"
-    return "failed"
+    """Category of a failed run from its error_type (step 2)."""
+    return ERROR_CATEGORY.get(str(summary.get("error_type") or ""), "failed")
 
 
 def flux_differs(q: float, q_err: float, q_ref: float, q_ref_err: float,
@@ -117,17 +108,3 @@ def max_overlap(x: np.ndarray, y: np.ndarray, diameter: np.ndarray, width: float
         if len(ov):
             best = max(best, float(ov.max()))
     return best
-
-
-def snapshot_overlap(run_dir, width: float) -> float:
-    """Largest overlap of the last snapshot of a run folder (nan without one)."""
-    from pycoupling.snapshots import read_snapshots
-
-    try:
-        snaps = read_snapshots(run_dir)
-    except Exception:  # noqa: BLE001 - no or unreadable snapshots: not measured
-        return math.nan
-    if not snaps:
-        return math.nan
-    s = snaps[-1]
-    return max_overlap(s.x, s.y, s.diameter, width, s.fixed)

@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .charts import ENGINE_STYLE, _save, plt
+from .charts import ENGINE_STYLE, plt, save_figure
 from .stability import CATEGORIES, CATEGORY_TEXT
 
 CATEGORY_STYLE = {
     "ok": ("tab:green", "o"), "wrong_flux": ("tab:orange", "D"), "overlap": ("tab:purple", "P"),
-    "collapse": ("tab:red", "X"), "lost": ("tab:brown", "v"), "refused": ("tab:gray", "s"),
+    "collapse": ("tab:red", "X"), "stall": ("darkred", "x"), "lost": ("tab:brown", "v"),
+    "refused": ("tab:gray", "s"),
     "blowup": ("black", "*"), "timeout": ("tab:pink", "^"), "failed": ("tab:olive", "h"),
     "missing": ("lightgray", "."),
 }
@@ -45,7 +46,7 @@ def accuracy_chart(table: pd.DataFrame, path: Path, tol: float = 0.05) -> Path:
     ax.set_title("speed against accuracy (one setting changed from the reference)")
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _axis_positions(values) -> tuple[dict, list]:
@@ -92,4 +93,4 @@ def stability_chart(table: pd.DataFrame, path: Path) -> Path:
     if handles:
         fig.legend(handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=8,
                    bbox_to_anchor=(0.5, -0.08))
-    return _save(fig, path)
+    return save_figure(fig, path)

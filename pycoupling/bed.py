@@ -7,7 +7,10 @@ through ``read_data`` of the same positions (pycoupling.liggghts).
 Sequential deposition (MODEL.md): each grain falls at a random x until it
 touches the pile, then rolls down over the grain it touches, keeping contact,
 until it rests on two grains that hold it (its centre between theirs) or it
-rolls past the side of its support and falls again.
+rolls past the side of its support and falls again.  The deposition runs in
+chunks of grains, with a progress bar when asked; a bed whose deposition would
+outlast the run's whole wall-clock budget is refused before it starts
+(``check_deposition_time``, with the estimate).
 """
 from __future__ import annotations
 
@@ -19,7 +22,16 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from .scene import Scene, SceneError, bidisperse_diameters
+from .scene import ResourceError, Scene, SceneError, bidisperse_diameters, grain_count
+
+#: cost of the sequential deposition on one core, measured on this project's
+#: 2-core machine (2026) from 20,000 to 100,000 grains in boxes 20 d to 20,000 d
+#: wide: about 2.5 us per grain, plus 26-36 ns per pair of grains that share a
+#: column (each falling grain scans the grains of its columns); rounded up
+DEPOSITION_S_PER_GRAIN = 3e-6
+DEPOSITION_S_PER_COLUMN_PAIR = 4e-8
+#: grains deposited per call of the compiled kernel (the progress bar's step)
+DEPOSITION_CHUNK = 2000
 
 
 @dataclass(frozen=True)
@@ -67,8 +79,45 @@ def bottom_row(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, np.n
     return x, y, np.full(count, db)
 
 
-def build_bed(scene: Scene) -> Bed:
-    """The initial grains of a scene, by bed.method, seeded by bed.seed."""
+def deposition_seconds(scene: Scene) -> float:
+    """Estimated wall time of the scene's sequential deposition (0 for other
+    bed methods): DEPOSITION_S_PER_GRAIN n + DEPOSITION_S_PER_COLUMN_PAIR
+    n^2 / columns, with n the grains (bottom row included) and as many columns
+    as the box holds grains side by side."""
+    if scene.bed.method != "deposition":
+        return 0.0
+    n = grain_count(scene)
+    d_max = max(scene.grains.largest_diameter, scene.bottom.diameter)
+    columns = max(1, int(scene.width / d_max))
+    return DEPOSITION_S_PER_GRAIN * n + DEPOSITION_S_PER_COLUMN_PAIR * n * n / columns
+
+
+def check_deposition_time(scene: Scene) -> None:
+    """Refuse a scene whose bed deposition alone would outlast the run's
+    wall-clock budget, run.wall_time_limit, with the estimate."""
+    estimate = deposition_seconds(scene)
+    if estimate > scene.run.wall_time_limit:
+        raise ResourceError(
+            f"bed.n_grains = {scene.bed.n_grains} in box.width = {scene.width:g} d: depositing "
+            f"the bed would take about {_duration(estimate)} (estimated), longer than "
+            f"run.wall_time_limit = {scene.run.wall_time_limit:g} s: use a wider box or fewer "
+            "grains")
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.3g} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.3g} min"
+    if seconds < 48 * 3600:
+        return f"{seconds / 3600:.3g} h"
+    return f"{seconds / 86400:.3g} days"
+
+
+def build_bed(scene: Scene, progress: bool = False) -> Bed:
+    """The initial grains of a scene, by bed.method, seeded by bed.seed.
+    progress: show a progress bar while grains are deposited."""
+    check_deposition_time(scene)
     rng = np.random.default_rng(scene.bed.seed)
     if scene.bed.method == "file":
         bed = read_bed(scene.bed.file)
@@ -85,7 +134,7 @@ def build_bed(scene: Scene) -> Bed:
     bx, by, bd = bottom_row(scene, rng)
     drop_x = rng.uniform(0.0, scene.width, len(d))
     side = rng.choice(np.array([-1.0, 1.0]), len(d))
-    x, y = _deposit(bx, by, bd, d, drop_x, side, scene.width)
+    x, y = deposit(bx, by, bd, d, drop_x, side, scene.width, progress)
     nb = len(bx)
     return Bed(np.concatenate([bx, x]), np.concatenate([by, y]), np.concatenate([bd, d]),
                np.concatenate([np.ones(nb, bool), np.zeros(len(d), bool)]), scene.width)
@@ -96,13 +145,19 @@ def _pdx(dx, L):
     return dx - L * np.floor(dx / L + 0.5)
 
 
-@numba.njit(cache=True)
-def _deposit(bx, by, bd, d, drop_x, side, L):
-    """Geometric sequential deposition; see the module docstring.
+def deposit(bx, by, bd, d, drop_x, side, L, progress: bool = False):
+    """Geometric sequential deposition of grains of diameters d onto the fixed
+    grains (bx, by, bd); see the module docstring.  Grain i falls at drop_x[i]
+    and, when it lands on top of a grain, rolls to the side side[i] (+-1).
+    Returns the resting centres (x, y).  The compiled kernel deposits
+    DEPOSITION_CHUNK grains per call, in order, so that a progress bar can
+    follow; the result does not depend on the chunk size.
 
     Placed grains live in columns of width >= the largest contact distance so
     that each step looks at three columns only.
     """
+    from tqdm import tqdm
+
     nb = len(bx)
     n = len(d)
     total = nb + n
@@ -115,6 +170,23 @@ def _deposit(bx, by, bd, d, drop_x, side, L):
     rmax = max(np.max(bd), np.max(d))
     ncol = max(1, int(L / rmax))
     colw = L / ncol
+    cols, ccount = _column_table(px, nb, ncol, colw)
+    ox = np.empty(n)
+    oy = np.empty(n)
+    with tqdm(total=n, unit="grain", desc="depositing the bed", disable=not progress,
+              leave=False) as bar:
+        for i0 in range(0, n, DEPOSITION_CHUNK):
+            i1 = min(n, i0 + DEPOSITION_CHUNK)
+            cols = _deposit_grains(px, py, pr, cols, ccount, ncol, colw, nb, d, drop_x, side, L,
+                                   i0, i1, ox, oy)
+            bar.update(i1 - i0)
+    return ox, oy
+
+
+@numba.njit(cache=True)
+def _column_table(px, nb, ncol, colw):
+    """Columns of the first nb grains: (cols, ccount), cols[c, :ccount[c]] the
+    grains of column c (the table's width grows by doubling)."""
     cap = 64
     cols = -np.ones((ncol, cap), np.int64)
     ccount = np.zeros(ncol, np.int64)
@@ -127,10 +199,17 @@ def _deposit(bx, by, bd, d, drop_x, side, L):
             cols = new
         cols[c, ccount[c]] = k
         ccount[c] += 1
-    placed = nb
-    ox = np.empty(n)
-    oy = np.empty(n)
-    for i in range(n):
+    return cols, ccount
+
+
+@numba.njit(cache=True)
+def _deposit_grains(px, py, pr, cols, ccount, ncol, colw, nb, d, drop_x, side, L, i0, i1,
+                    ox, oy):
+    """Deposit grains i0 <= i < i1 (grains below i0 are in place), writing
+    ox, oy and the placed arrays; returns the column table (grown if needed)."""
+    cap = cols.shape[1]
+    placed = nb + i0
+    for i in range(i0, i1):
         a = 0.5 * d[i]
         x = drop_x[i]
         y = 1e300
@@ -234,7 +313,7 @@ def _deposit(bx, by, bd, d, drop_x, side, L):
         cols[c, ccount[c]] = placed
         ccount[c] += 1
         placed += 1
-    return ox, oy
+    return cols
 
 
 @numba.njit(cache=True)
@@ -392,11 +471,18 @@ def read_bed(path: str | Path) -> Bed:
         with open(path) as f:
             first = f.readline().strip()
             header = f.readline().strip()
-    except OSError as exc:
-        raise SceneError(f"bed.file = {str(path)!r} cannot be read: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"bed.file = {str(path)!r} cannot be read: "
+                         f"{getattr(exc, 'strerror', None) or exc}") from None
     if not first.startswith("# width=") or header != BED_HEADER:
         raise SceneError(f"bed.file = {str(path)!r} is not a bed file (expected '# width=...' "
                          f"and the header {BED_HEADER!r})")
-    width = float(first.split("=", 1)[1])
-    data = np.loadtxt(path, delimiter=",", skiprows=2, ndmin=2)
+    try:
+        width = float(first.split("=", 1)[1])
+        data = np.loadtxt(path, delimiter=",", skiprows=2, ndmin=2)
+    except ValueError as exc:
+        raise SceneError(f"bed.file = {str(path)!r} is not a bed file: {exc}") from None
+    if data.shape[1] != 4 or len(data) == 0:
+        raise SceneError(f"bed.file = {str(path)!r} is not a bed file: expected rows of "
+                         f"{BED_HEADER}")
     return Bed(data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy(), data[:, 3] > 0.5, width)

@@ -1,9 +1,14 @@
-"""Run one scene on one engine into one folder.
+"""Run one scene on one engine into one run folder (pycoupling.results).
 
-Order: make the folder, build (or read) the initial bed and write it as
-bed.csv, run the engine, write timeseries.csv, then summary.json last; a
+Order of ``run_scene``: check the engine name and refuse, before anything is
+written, a scene that would need more memory than the machine has or whose
+bed would take too long to deposit (ResourceError); make the folder and clear
+a previous run's results from it; build (or read) the initial bed and write
+it as bed.csv; run the engine; write timeseries.csv, then summary.json last,
+with the provenance (pycoupling.provenance and the engine's version).  A
 summary with status 'ok' therefore means the run is complete.  A failed run
-writes a summary with status 'failed' and its reason, and raises EngineError.
+writes a summary with status 'failed', its reason and its error_type (the
+class name of the EngineError subclass, pycoupling.errors), and raises.
 """
 from __future__ import annotations
 
@@ -11,10 +16,14 @@ import time
 import traceback
 from pathlib import Path
 
-from .bed import build_bed, read_bed, write_bed
-from .errors import EngineError
-from .results import flux_summary, write_json, write_timeseries
-from .scene import Scene
+from . import __version__
+from .bed import build_bed, check_deposition_time, read_bed, write_bed
+from .errors import EngineError, InelasticCollapseError, LostGrainsError, StallError, \
+    WallClockError
+from .provenance import provenance
+from .results import (BED_FILE, flux_summary, make_folder, record_failure, start_run,
+                      write_summary, write_timeseries)
+from .scene import Scene, SceneError, check_resources
 
 ENGINES = ("edmd", "liggghts")
 
@@ -25,8 +34,34 @@ def _engine(name: str):
     elif name == "liggghts":
         from .liggghts.engine import run
     else:
-        raise ValueError(f"engine = {name!r} is not allowed: one of {', '.join(ENGINES)}")
+        raise SceneError(f"engine = {name!r} is not allowed: one of {', '.join(ENGINES)}")
     return run
+
+
+def _engine_version(engine: str, out: Path) -> str | None:
+    if engine == "liggghts":
+        from .liggghts.engine import engine_version
+        return engine_version(out)
+    return f"edmd {__version__} (this package)"
+
+
+def typed_error(exc: EngineError, engine: str) -> EngineError:
+    """The event-driven engine raises a plain EngineError for grains fallen
+    through the bottom and for the wall-clock limit, and InelasticCollapseError
+    for a stalled clock (pycoupling/edmd/engine.py as of this module's
+    writing); this gives those failures their own types, from the openings of
+    its messages, so that summary.json records them.  Every other error is
+    returned as it is.  To be removed once edmd raises LostGrainsError,
+    WallClockError and StallError itself."""
+    if engine != "edmd":
+        return exc
+    kinds = {EngineError: ((" grains fell through the bottom", LostGrainsError),
+                           ("wall-clock limit", WallClockError)),
+             InelasticCollapseError: (("the clock stalled", StallError),)}
+    for opening, kind in kinds.get(type(exc), ()):
+        if opening in exc.reason[:60]:
+            return kind(exc.reason, exc.run_dir, exc.first_error_line)
+    return exc
 
 
 def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False,
@@ -37,32 +72,37 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     share one bed).  Returns the summary dict that is also written.
     """
     run = _engine(engine)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    bed = read_bed(bed_file) if bed_file is not None else build_bed(scene)
-    write_bed(bed, out / "bed.csv")
+    check_resources(scene)
+    if bed_file is None:
+        check_deposition_time(scene)
+    out = make_folder(out)
+    start_run(out)
+    bed = read_bed(bed_file) if bed_file is not None else build_bed(scene, progress=progress)
+    write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
-               "n_fixed": int(bed.n - bed.n_mobile), "status": "running"}
+               "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
+               "provenance": provenance()}
     start = time.perf_counter()
     try:
         series, extra = run(scene, bed, out, progress)
     except EngineError as exc:
-        summary.update(status="failed", reason=str(exc), error_type=type(exc).__name__,
+        exc = typed_error(exc, engine)
+        summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}
+        record_failure(out, summary, str(exc), type(exc).__name__,
                        wall_time_s=time.perf_counter() - start)
-        write_json(out / "summary.json", summary)
-        raise
+        raise exc from None
     except Exception as exc:  # an engine bug: record it, then let it surface
-        summary.update(status="failed", reason=f"{type(exc).__name__}: {exc}",
-                       error_type=type(exc).__name__, traceback=traceback.format_exc(),
-                       wall_time_s=time.perf_counter() - start)
-        write_json(out / "summary.json", summary)
+        summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}
+        record_failure(out, summary, f"{type(exc).__name__}: {exc}", type(exc).__name__,
+                       traceback.format_exc(), time.perf_counter() - start)
         raise
     summary["wall_time_s"] = time.perf_counter() - start
-    write_timeseries(out / "timeseries.csv", series)
+    write_timeseries(out, series)
     summary.update(extra)
+    summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}
     if not scene.is_gas:
         summary.update(flux_summary(series))
     summary["status"] = "ok"
-    write_json(out / "summary.json", summary)
+    write_summary(out, summary)
     return summary

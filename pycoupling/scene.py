@@ -9,6 +9,11 @@ Every value is checked when the scene is built; a bad one raises
 ``SceneError`` naming the dotted key, the value and the allowed range, before
 anything runs.  ``load_scene`` accepts a path or the name of a shipped scene
 and ``--set``-style overrides (``"fluid.u_star=0.2"``).
+
+``check_resources`` refuses, before anything runs, a valid scene that would
+need more memory than this machine has (``ResourceError``, with the estimate);
+pycoupling.bed.check_deposition_time refuses one whose bed would take too long
+to deposit.
 """
 from __future__ import annotations
 
@@ -16,15 +21,25 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .errors import InputError
 
-class SceneError(ValueError):
+
+class SceneError(InputError):
     """A scene parameter is missing, unknown or out of its allowed range."""
+    label = "bad scene"
+
+
+class ResourceError(SceneError):
+    """A valid scene that this machine cannot run: it would need more memory
+    than the machine has, or its bed would take too long to build."""
+    label = "scene too large"
 
 
 def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
@@ -488,7 +503,11 @@ def load_scene(source: str | Path, overrides: list[str] | dict | None = None) ->
     """A scene from a TOML path or a shipped name, with dotted-key overrides."""
     path = Path(source)
     if path.suffix == ".toml" and path.exists():
-        text = path.read_text()
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SceneError(f"scene file {str(source)!r} cannot be read: "
+                             f"{getattr(exc, 'strerror', None) or exc}") from None
     elif str(source) in shipped_scenes():
         text = resources.files("pycoupling.scenes").joinpath(f"{source}.toml").read_text()
     else:
@@ -508,3 +527,75 @@ def load_scene(source: str | Path, overrides: list[str] | dict | None = None) ->
                              + ", ".join(_CLASSES))
         data.setdefault(parts[0], {})[parts[1]] = value
     return scene_from_dict(data)
+
+
+# -- what a scene costs ------------------------------------------------------------
+#: memory per grain, every engine's arrays included: measured about 300 B for the
+#: event-driven state with its bed (tracemalloc, 20,000 grains) and 490 B per
+#: atom for LIGGGHTS (its "Memory usage per processor" between 2,000 and 20,000
+#: atoms), plus our own copies (the deck and bed files); rounded up
+BYTES_PER_GRAIN = 1000
+#: memory per cell of the event-driven cell list (an int64 head) or of LIGGGHTS'
+#: neighbour bins, rounded up; a random gas's placement grid holds 16 int64 per cell
+BYTES_PER_CELL = 16
+BYTES_PER_PLACEMENT_CELL = 128
+#: cells the event-driven engine keeps above the initial bed
+#: (pycoupling.edmd.engine.GRID_MARGIN), and a deposited bed's solid fraction
+GRID_MARGIN = 40.0
+BED_SOLID_FRACTION = 0.8
+
+
+def grain_count(scene: Scene) -> int:
+    """Mobile grains plus the fixed bottom row of a deposited bed."""
+    n = scene.bed.n_grains
+    if scene.bed.method == "deposition" and scene.bottom.enabled:
+        n += int(scene.width // scene.bottom.diameter)
+    return n
+
+
+def memory_estimate(scene: Scene) -> dict:
+    """Bytes a run of `scene` needs, at most over both engines: grains and cells
+    (BYTES_PER_GRAIN, BYTES_PER_CELL).  Returns grains, cells and bytes."""
+    cell = max(scene.grains.largest_diameter, scene.bottom.diameter) * 1.1
+    grains = grain_count(scene)
+    if scene.is_gas:
+        cells = (scene.width / cell) ** 2
+        per_cell = BYTES_PER_CELL + BYTES_PER_PLACEMENT_CELL
+    else:
+        height = scene.bed.n_grains * mean_disk_area(scene.grains) / (
+            scene.width * BED_SOLID_FRACTION) + scene.bottom.diameter
+        if scene.box.lid is not None:
+            height = min(height, scene.box.lid)
+        cells = (scene.width / cell) * ((height + GRID_MARGIN) / cell)
+        per_cell = BYTES_PER_CELL
+    return {"grains": grains, "cells": cells,
+            "bytes": BYTES_PER_GRAIN * grains + per_cell * cells}
+
+
+def machine_memory() -> int | None:
+    """This machine's physical memory in bytes, or None when unknown."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def format_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024.0
+    return f"{n:.3g} PiB"
+
+
+def check_resources(scene: Scene, memory: int | None = None) -> None:
+    """Refuse a scene whose run would need more memory than this machine has
+    (`memory` bytes, by default machine_memory()), with the estimate."""
+    memory = machine_memory() if memory is None else memory
+    need = memory_estimate(scene)
+    if memory is not None and need["bytes"] > memory:
+        raise ResourceError(
+            f"box.width = {scene.width:g} d with bed.n_grains = {scene.bed.n_grains}: a run "
+            f"would need about {format_bytes(need['bytes'])} of memory ({need['grains']:.3g} "
+            f"grains, {need['cells']:.3g} cells), more than this machine's "
+            f"{format_bytes(memory)}: use a narrower box or fewer grains")

@@ -38,21 +38,17 @@ import json
 from dataclasses import dataclass, field
 
 from .scene import SceneError, load_scene
+from .sweepfile import RunSpec, SweepError, SweepSpec, flatten_overrides, run_hash
 
 ACCURACY, STABILITY = "accuracy", "stability"
 STUDIES = (ACCURACY, STABILITY)
-#: studies whose failed runs are measured outcomes, not failures of the sweep
-#: (of the accuracy study, every run but the references: see expected_failures)
-EXPECTED_FAILURE_STUDIES = (STABILITY,)
 
 
-def expected_failures(spec) -> set[str]:
-    """Folder names of the runs whose failure is a measured outcome: every run
-    of the stability study, every accuracy point but the references."""
-    pts = study_points(spec)
-    refs = {p.folder for p in pts if p.study == ACCURACY and p.role == "reference"}
-    return {p.folder for p in pts if p.study in EXPECTED_FAILURE_STUDIES
-            or (p.study == ACCURACY and p.folder not in refs)}
+def failure_is_outcome(study: str, role: str) -> bool:
+    """Whether a failed run of this study and role is a measured outcome, not a
+    failure of the sweep: every run of the stability study, and every accuracy
+    run but the reference (the point of both studies is where settings fail)."""
+    return study == STABILITY or (study == ACCURACY and role != "reference")
 
 
 @dataclass(frozen=True)
@@ -63,7 +59,10 @@ class StudyPoint:
     bed, bed.seed; the spread of replicas is what one run's error bar misses:
     slow bursts of transport in a small box); settings: the settings that differ from the
     reference (accuracy) or the grid's (x, y) values (stability); label: those
-    settings as text; folder, reference_folder: run folder names.
+    settings as text; folder, reference_folder: run folder names as this study
+    names them; run: the RunSpec; reference_hash: the hash of the reference's run
+    (plan.json refers to runs by hash: a study run whose scene the sweep has
+    planned already is that run, under its first folder name).
     """
     study: str
     engine: str
@@ -76,12 +75,15 @@ class StudyPoint:
     y_key: str = ""
     x: object = None
     y: object = None
-    run: object = field(default=None, compare=False, repr=False)
+    run: RunSpec | None = field(default=None, compare=False, repr=False)
+    reference_hash: str = ""
 
     def row(self) -> dict:
+        """The point as plan.json records it: runs by hash, settings as JSON text."""
         return {"study": self.study, "engine": self.engine, "role": self.role,
                 "label": self.label, "settings": json.dumps(self.settings, sort_keys=True),
-                "folder": self.folder, "reference_folder": self.reference_folder,
+                "hash": self.run.hash if self.run is not None else "",
+                "reference_hash": self.reference_hash,
                 "x_key": self.x_key, "x": self.x, "y_key": self.y_key, "y": self.y}
 
 
@@ -95,20 +97,14 @@ def _text(v) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _err():
-    from .sweep import SweepError
-    return SweepError
-
-
 def _flat(table, key: str) -> dict:
-    from .sweep import _flatten
-    return _flatten(table or {}, key)
+    return flatten_overrides(table or {}, key)
 
 
 def _values(table, key: str) -> dict:
     """{"edmd.tc": [0, 1e-4]} from a (possibly nested) table of lists."""
     if not isinstance(table, dict):
-        raise _err()(f"{key} must be a table of setting = [values], got {table!r}")
+        raise SweepError(f"{key} must be a table of setting = [values], got {table!r}")
     flat = {}
 
     def walk(t, prefix):
@@ -120,7 +116,7 @@ def _values(table, key: str) -> dict:
     walk(table, "")
     for k, v in flat.items():
         if not isinstance(v, list) or not v:
-            raise _err()(f"{key}.{k} = {v!r}: a non-empty list of values")
+            raise SweepError(f"{key}.{k} = {v!r}: a non-empty list of values")
     return flat
 
 
@@ -128,23 +124,22 @@ def _base(spec, name: str, table: dict):
     profiles = {p.label: p for p in spec.profiles}
     prof = table.get("profile")
     if prof not in profiles:
-        raise _err()(f"study.{name}.profile = {prof!r}: one of {', '.join(sorted(profiles))}")
+        raise SweepError(f"study.{name}.profile = {prof!r}: one of {', '.join(sorted(profiles))}")
     u = table.get("u_star")
     if not isinstance(u, (int, float)) or isinstance(u, bool) or u < 0:
-        raise _err()(f"study.{name}.u_star = {u!r}: a number >= 0")
+        raise SweepError(f"study.{name}.u_star = {u!r}: a number >= 0")
     return profiles[prof], float(u), _flat(table.get("set"), f"study.{name}.set")
 
 
-def _make_run(spec, study, prof, u, engine, overrides, key):
-    from .sweep import RunSpec, run_hash
+def _make_run(spec, study, prof, u, engine, overrides, key, role):
     try:
         scene = load_scene(prof.scene, {**overrides, "fluid.u_star": u})
     except SceneError as exc:
-        raise _err()(f"{key}: {exc}") from exc
-    return RunSpec(engine, prof.label, u, scene, run_hash(scene, engine), study)
+        raise SweepError(f"{key}: {exc}") from exc
+    return RunSpec(engine, prof.label, u, scene, run_hash(scene, engine), study, role)
 
 
-def study_points(spec) -> list[StudyPoint]:
+def study_points(spec: SweepSpec) -> list[StudyPoint]:
     """Every point of the sweep's accuracy and stability studies (module notes)."""
     studies = getattr(spec, "studies", {}) or {}
     points: list[StudyPoint] = []
@@ -155,7 +150,7 @@ def study_points(spec) -> list[StudyPoint]:
     return points
 
 
-def study_runs(spec) -> list:
+def study_runs(spec: SweepSpec) -> list[RunSpec]:
     """The distinct runs of the study points, in order."""
     seen, runs = set(), []
     for p in study_points(spec):
@@ -172,7 +167,7 @@ def _engine_tables(spec, name: str, table: dict) -> dict:
         if t is None:
             continue
         if not isinstance(t, dict):
-            raise _err()(f"study.{name}.{eng} must be a table")
+            raise SweepError(f"study.{name}.{eng} must be a table")
         if eng in spec.engines:
             out[eng] = t
     return out
@@ -185,43 +180,46 @@ def _accuracy_points(spec, table: dict) -> list[StudyPoint]:
         key = f"study.{ACCURACY}.{engine}"
         extra = set(t) - {"reference", "vary", "variants", "set", "replicas"}
         if extra:
-            raise _err()(f"{key}: unknown keys {sorted(extra)} (allowed: reference, vary, "
+            raise SweepError(f"{key}: unknown keys {sorted(extra)} (allowed: reference, vary, "
                          "variants, set, replicas)")
         reference = _flat(t.get("reference"), key + ".reference")
         base = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}), **common,
                 **_flat(t.get("set"), key + ".set"), **reference}
-        ref_run = _make_run(spec, ACCURACY, prof, u, engine, base, key + ".reference")
-        ref_folder = ref_run.folder_name
+        ref_run = _make_run(spec, ACCURACY, prof, u, engine, base, key + ".reference",
+                            "reference")
+        ref_folder, ref_hash = ref_run.folder_name, ref_run.hash
         points.append(StudyPoint(ACCURACY, engine, "reference", {}, "reference", ref_folder,
-                                 ref_folder, run=ref_run))
+                                 ref_folder, run=ref_run, reference_hash=ref_hash))
         changes = [{k: v} for k, vals in _values(t.get("vary", {}), key + ".vary").items()
                    for v in vals]
         variants = t.get("variants", [])
         if not isinstance(variants, list) or any(not isinstance(v, dict) for v in variants):
-            raise _err()(f"{key}.variants = {variants!r}: a list of tables of settings")
+            raise SweepError(f"{key}.variants = {variants!r}: a list of tables of settings")
         changes += [_flat(v, f"{key}.variants") for v in variants]
         seen = {ref_run.hash}  # a change to the reference's own value is the reference
         replicas = t.get("replicas", [])
         if not isinstance(replicas, list) or any(
                 not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in replicas):
-            raise _err()(f"{key}.replicas = {replicas!r}: a list of bed seeds (integers >= 0)")
+            raise SweepError(f"{key}.replicas = {replicas!r}: a list of bed seeds (integers >= 0)")
         for seed in replicas:  # the reference on other beds: the spread between runs
             change = {"bed.seed": seed}
             run = _make_run(spec, ACCURACY, prof, u, engine, {**base, **change},
-                            f"{key}, replica {seed}")
+                            f"{key}, replica {seed}", "replica")
             if run.hash in seen:
                 continue
             seen.add(run.hash)
             points.append(StudyPoint(ACCURACY, engine, "replica", change, _label(change),
-                                     run.folder_name, ref_folder, run=run))
+                                     run.folder_name, ref_folder, run=run,
+                                     reference_hash=ref_hash))
         for change in changes:
             run = _make_run(spec, ACCURACY, prof, u, engine, {**base, **change},
-                            f"{key}, {_label(change)}")
+                            f"{key}, {_label(change)}", "point")
             if run.hash in seen:
                 continue
             seen.add(run.hash)
             points.append(StudyPoint(ACCURACY, engine, "point", change, _label(change),
-                                     run.folder_name, ref_folder, run=run))
+                                     run.folder_name, ref_folder, run=run,
+                                     reference_hash=ref_hash))
     return points
 
 
@@ -232,12 +230,12 @@ def _stability_points(spec, table: dict) -> list[StudyPoint]:
         key = f"study.{STABILITY}.{engine}"
         extra = set(t) - {"x", "y", "reference", "set"}
         if extra:
-            raise _err()(f"{key}: unknown keys {sorted(extra)} (allowed: x, y, reference, set)")
+            raise SweepError(f"{key}: unknown keys {sorted(extra)} (allowed: x, y, reference, set)")
         axes = []
         for ax in ("x", "y"):
             vals = _values(t.get(ax, {}), f"{key}.{ax}")
             if len(vals) != 1:
-                raise _err()(f"{key}.{ax} = {t.get(ax)!r}: one setting = [values]")
+                raise SweepError(f"{key}.{ax} = {t.get(ax)!r}: one setting = [values]")
             axes.append(next(iter(vals.items())))
         (xk, xs), (yk, ys) = axes
         reference = _flat(t.get("reference"), key + ".reference")
@@ -247,18 +245,18 @@ def _stability_points(spec, table: dict) -> list[StudyPoint]:
             for xv in xs:
                 here = {xk: xv, yk: yv}
                 run = _make_run(spec, STABILITY, prof, u, engine, {**base, **here},
-                                f"{key}, {_label(here)}")
-                ref = _make_run(spec, STABILITY, prof, u, engine,
-                                {**base, **here, **reference}, f"{key}.reference at {_label(here)}")
+                                f"{key}, {_label(here)}", "point")
+                ref = _make_run(spec, STABILITY, prof, u, engine, {**base, **here, **reference},
+                                f"{key}.reference at {_label(here)}", "reference")
                 if ref.hash != run.hash:
                     ref_settings = {xk: {**here, **reference}[xk], yk: {**here, **reference}[yk]}
                     points.append(StudyPoint(STABILITY, engine, "reference", ref_settings,
                                              _label(ref_settings), ref.folder_name,
                                              ref.folder_name, xk, yk, ref_settings[xk],
-                                             ref_settings[yk], run=ref))
+                                             ref_settings[yk], run=ref, reference_hash=ref.hash))
                 points.append(StudyPoint(STABILITY, engine, "point", here, _label(here),
                                          run.folder_name, ref.folder_name, xk, yk, xv, yv,
-                                         run=run))
+                                         run=run, reference_hash=ref.hash))
     # a reference that is also a grid point is listed once, as the point
     grid = {(p.engine, p.folder) for p in points if p.role == "point"}
     kept, seen = [], set()

@@ -129,7 +129,8 @@ vary = { "liggghts.t_contact" = [0.02] }
 
 def test_accuracy_study_expands_into_runs(tmp_path):
     from pycoupling.studies import study_points
-    from pycoupling.sweep import SweepError, load_sweep, plan
+    from pycoupling.sweep import plan
+    from pycoupling.sweepfile import SweepError, load_sweep
 
     path = tmp_path / "acc.toml"
     path.write_text(STUDY)
@@ -147,7 +148,8 @@ def test_accuracy_study_expands_into_runs(tmp_path):
     both = next(p for p in pts if p.label == "edmd.sleep=true, edmd.sleep_time=0.02")
     assert both.run.scene.edmd.sleep and both.run.scene.edmd.sleep_time == 0.02
     assert both.run.scene.edmd.dt_drag == 0.005  # the rest from the reference
-    assert both.reference_folder == ref.folder
+    assert both.reference_folder == ref.folder and both.row()["reference_hash"] == ref.run.hash
+    assert [r.role for r in acc].count("reference") == 2  # plan.json: a failed reference fails
     assert json.loads(both.row()["settings"]) == {"edmd.sleep": True, "edmd.sleep_time": 0.02}
     path.write_text(STUDY.replace('"edmd.sleep" = [true]', '"edmd.sleep" = true'))
     with pytest.raises(SweepError, match="vary.edmd.sleep"):

@@ -179,6 +179,21 @@ def test_mode_shares_on_a_constructed_case():
     assert len(waiting_times(t, moving)) == 0
 
 
+def test_snapshot_bed_surface_comes_from_the_callers_estimator():
+    # analysis imports nothing from pycoupling: y_s per snapshot is the caller's function
+    s = snaps([0.0, 1.0], [[5.0, 6.0], [5.0, 9.0]], [[0.0, 0.0], [0.0, 1.0]], [[0.0, 0.0]] * 2)
+    with pytest.raises(ValueError, match="surface_height"):
+        GrainStatistics().compute(s, WIDTH)
+    seen = []
+
+    def estimator(y, d, width):
+        seen.append((float(np.max(y)), width))
+        return 4.0 + len(seen)
+    g = GrainStatistics().compute(s, WIDTH, surface_height=estimator)
+    assert seen == [(6.0, WIDTH), (9.0, WIDTH)]
+    assert list(g.mode_series["y_s"]) == [5.0, 6.0]
+
+
 def test_grains_must_keep_their_identity():
     a = snaps([0.0], [[5.0, 5.0]], [[0.0, 0.0]], [[0.0, 0.0]])
     b = snaps([1.0], [[5.0, 5.0]], [[0.0, 0.0]], [[0.0, 0.0]], d=[1.0, 1.2])
@@ -195,6 +210,7 @@ def _engine_ok(engine: str) -> bool:
 def test_statistics_from_a_real_run(engine, tmp_path):
     if not _engine_ok(engine):
         pytest.skip("the liggghts binary is not on the PATH")
+    from pycoupling.report.grain_report import grain_statistics
     from pycoupling.runner import run_scene
     from pycoupling.scene import load_scene
 
@@ -203,7 +219,7 @@ def test_statistics_from_a_real_run(engine, tmp_path):
                                          "fluid.u_star": 0.4, "grains.mass_model": "sphere",
                                          "grains.size_distribution": "bidisperse"})
     run_scene(scene, engine, tmp_path)
-    g = GrainStatistics().compute_run(tmp_path, t_min=0.5)
+    g = grain_statistics(tmp_path, t_min=0.5)
     assert np.allclose(g.times, [0.0, 0.5, 1.0, 1.5, 2.0])
     ms = g.mode_series
     assert (ms["n_mobile"] == 40).all()
@@ -218,7 +234,7 @@ def test_statistics_from_a_real_run(engine, tmp_path):
     assert seg.loc["small", "n_grains"] + seg.loc["large", "n_grains"] == 40
     assert math.isfinite(g.segregation_index)
     # the run's own y_s (from the initial bed) is accepted too
-    g_run = GrainStatistics(bed_surface="run").compute_run(tmp_path)
+    g_run = grain_statistics(tmp_path, GrainStatistics(bed_surface="run"))
     assert g_run.mode_series["y_s"].nunique() == 1
     row = g.summary_row()
     assert row["n_snapshots"] == 4 and row["snapshot_interval"] == pytest.approx(0.5)
@@ -229,10 +245,12 @@ def test_report_section_from_a_tiny_grains_study(tmp_path):
     report section computes from their folders and writes its table and figures."""
     if not _engine_ok("liggghts"):
         pytest.skip("the liggghts binary is not on the PATH")
-    from analysis.grain_report import grain_section
-    from analysis.report import collect
-    from pycoupling.results import write_json
-    from pycoupling.sweep import execute_run, load_sweep, plan
+    from pycoupling.report.grain_report import grain_section
+    from pycoupling.report.runs import collect
+    from pycoupling.results import write_params
+    from pycoupling.sweep import execute_run, plan, plan_rows
+    from pycoupling.sweepfile import load_sweep
+    from pycoupling.sweepplan import write_plan
 
     sweep = tmp_path / "tiny.toml"
     sweep.write_text('engines = ["edmd", "liggghts"]\n'
@@ -242,17 +260,19 @@ def test_report_section_from_a_tiny_grains_study(tmp_path):
                      '[study.grains]\nset = { "run.snapshot_interval" = 0.5 }\n'
                      'runs = [{ profile = "log", u_star = 0.4, '
                      'set = { "grains.size_distribution" = "bidisperse" } }]\n')
-    runs = [r for r in plan(load_sweep(sweep)) if r.study == "grains"]
+    spec = load_sweep(sweep)
+    runs = [r for r in plan(spec) if r.study == "grains"]
     assert [r.engine for r in runs] == ["edmd", "liggghts"]
     assert len({r.pair_key for r in runs}) == 1 and runs[0].folder_name.startswith("grains-")
     for r in runs:
         folder = tmp_path / "runs" / r.folder_name
         folder.mkdir(parents=True)
-        write_json(folder / "params.json", r.params())
+        write_params(folder, r.params())
         assert execute_run(r.scene, r.engine, str(folder))["status"] == "ok"
+    write_plan(tmp_path, "tiny", "", *plan_rows(spec, runs))
     fig_dir = tmp_path / "figures"
     fig_dir.mkdir()
-    lines = grain_section(tmp_path, collect(tmp_path, runs), fig_dir)
+    lines = grain_section(tmp_path, collect(tmp_path), fig_dir)
     text = "\n".join(lines)
     assert lines[0] == "## Grain statistics" and "statistics failed" not in text
     table = __import__("pandas").read_csv(tmp_path / "grainstats.csv")

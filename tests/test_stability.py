@@ -21,25 +21,42 @@ def failed(reason, error_type="EngineError"):
 @pytest.mark.parametrize("summary, category", [
     (failed("inelastic collapse at t = 0.05 t0: grains 3 and 4 ...", "InelasticCollapseError"),
      "collapse"),
+    (failed("the clock stalled at t = 1 t0: ...", "StallError"), "stall"),
     (failed("grains 1 and 2 overlap at t = 1 t0", "OverlapError"), "overlap"),
-    (failed("time step too large: dt = 5e-05 s is 0.875 of the shortest expected contact"),
-     "refused"),
-    (failed("grains were lost: 300 of 340 left at step 1000"), "lost"),
-    (failed("LIGGGHTS reported an error: 'ERROR: Lost atoms: original 340 current 339'"), "lost"),
-    (failed("3 grains fell through the bottom by t = 2 t0"), "lost"),
-    (failed("kinetic energy blew up: 1e3 J per mobile grain > 1 J at step 5"), "blowup"),
-    (failed("wall-clock limit of 60 s reached"), "timeout"),
-    (failed("wall-clock limit run.wall_time_limit = 60 s reached at t = 3 t0"), "timeout"),
-    # the sweep's own record of a worker that died: the error type is in the reason
-    ({"status": "failed", "reason": "InelasticCollapseError: inelastic collapse at ..."},
-     "collapse"),
+    (failed("time step too large: dt = 5e-05 s is 0.875 of the shortest expected contact",
+            "RefusedError"), "refused"),
+    (failed("grains were lost: 300 of 340 left at step 1000", "LostGrainsError"), "lost"),
+    (failed("3 grains fell through the bottom by t = 2 t0", "LostGrainsError"), "lost"),
+    (failed("kinetic energy blew up: 1e3 J per mobile grain > 1 J at step 5", "BlowUpError"),
+     "blowup"),
+    (failed("wall-clock limit of 60 s reached", "WallClockError"), "timeout"),
     (failed("LIGGGHTS exited with code 1"), "failed"),
+    # the sweep's own record of a worker that died: its exception's class name
+    (failed("KilledWorker: attempted to run task run-abc on 3 different workers",
+            "KilledWorker"), "failed"),
+    # by type, never by text: an untyped error that reads like a collapse is 'failed'
+    (failed("inelastic collapse at t = 0.05 t0; time step too large; wall-clock limit"),
+     "failed"),
+    ({"status": "failed", "reason": "InelasticCollapseError: inelastic collapse at ..."},
+     "failed"),
 ])
-def test_failed_runs_by_error_type_and_reason(summary, category):
+def test_failed_runs_by_error_type(summary, category):
     assert failure_category(summary) == category
     out = classify_outcome(summary)
     assert out["category"] == category and out["category"] in CATEGORIES
     assert out["detail"] == summary["reason"][:200]
+
+
+def test_every_engine_error_class_has_a_category():
+    """Every subclass of EngineError maps to its own category (errors.py is the list)."""
+    import pycoupling.errors as errors
+    from analysis.stability import CATEGORY_TEXT, ERROR_CATEGORY
+
+    kinds = {name for name, obj in vars(errors).items() if isinstance(obj, type)
+             and issubclass(obj, errors.EngineError) and obj is not errors.EngineError}
+    assert kinds == set(ERROR_CATEGORY)
+    assert len(set(ERROR_CATEGORY.values())) == len(ERROR_CATEGORY)
+    assert set(ERROR_CATEGORY.values()) <= set(CATEGORIES) == set(CATEGORY_TEXT)
 
 
 def test_missing_and_running_runs():
@@ -125,7 +142,7 @@ def test_tiny_stability_map_through_the_sweep(tmp_path):
     path = tmp_path / "tinymap.toml"
     path.write_text(TINY_MAP)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "pycoupling.cli", "sweep", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "pycoupling", "sweep", str(path), "--out",
                            str(out), "--workers", "1"], capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -141,7 +158,7 @@ def test_tiny_stability_map_through_the_sweep(tmp_path):
 
     assert outcome("edmd", edmd__tc=0.0, grains__restitution=0.3) == "collapse"
     assert outcome("edmd", edmd__tc=1e-4, grains__restitution=0.3) == "ok"
-    assert outcome("liggghts", liggghts__timestep_fraction=0.5) in ("refused", "failed")
+    assert outcome("liggghts", liggghts__timestep_fraction=0.5) == "refused"  # RefusedError
     assert outcome("liggghts", liggghts__timestep_fraction=0.02) == "ok"
     report = (out / "report.md").read_text()
     assert "## Where methods fail" in report and "figures/stability.png" in report
@@ -153,6 +170,15 @@ def test_tiny_stability_map_through_the_sweep(tmp_path):
     assert "## Speed against accuracy" in report and "figures/accuracy.png" in report
     # the collapsed run is a measured outcome, not listed among the sweep's failures
     assert "failed as measured outcomes" in proc.stdout
+
+    # the report is built from plan.json and the run folders alone: without the sweep
+    # file's copy (nothing to plan from) it comes out the same
+    from pycoupling.cli import main
+
+    (out / "sweep.toml").unlink()
+    before = {name: (out / name).read_text() for name in ("stability.csv", "accuracy.csv")}
+    assert main(["report", str(out)]) == 0
+    assert {name: (out / name).read_text() for name in before} == before
 
 
 def test_soft_grains_get_soft_particles_in_the_deck():

@@ -12,7 +12,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pycoupling.sweep import SweepError, load_sweep, plan, run_state, shipped_sweeps
+from pycoupling.results import run_state
+from pycoupling.sweep import plan
+from pycoupling.sweepfile import SweepError, load_sweep, shipped_sweeps
+from pycoupling.sweepplan import read_plan
 
 TINY = """
 name = "tiny"
@@ -52,7 +55,7 @@ def write_sweep(tmp_path, engines=("edmd", "liggghts"), extra="") -> Path:
 
 
 def sweep_cmd(sweep_file, out, *more):
-    return [sys.executable, "-m", "pycoupling.cli", "sweep", str(sweep_file), "--out", str(out),
+    return [sys.executable, "-m", "pycoupling", "sweep", str(sweep_file), "--out", str(out),
             "--workers", "1", *more]
 
 

@@ -1,8 +1,9 @@
 """Scene + bed -> LIGGGHTS input deck and data file (one pure function).
 
-``build_deck`` fills the templates of ``liggghts_inputs/`` (placeholders
-``@{name}``, so that LIGGGHTS' own ``${name}`` stays untouched) and returns
-the texts; nothing is written and nothing is run.  Geometry: scene x (flow,
+``build_deck`` fills the templates of ``pycoupling/liggghts/templates/``
+(package data, read through importlib.resources so that an installed copy
+finds them; placeholders ``@{name}``, so that LIGGGHTS' own ``${name}`` stays
+untouched) and returns the texts; nothing is written and nothing is run.  Geometry: scene x (flow,
 periodic) = LIGGGHTS x; scene y (up) = LIGGGHTS z with gravity along -z and a
 shrink-wrapped top ('fm'); the slab normal is LIGGGHTS y, all centres at
 y = 0, held there by ``fix planeforce 0 1 0``, with fixed walls at
@@ -15,7 +16,7 @@ from __future__ import annotations
 import math
 import string
 from dataclasses import dataclass, field
-from pathlib import Path
+from importlib import resources
 
 import numpy as np
 
@@ -23,14 +24,14 @@ from ..bed import Bed, bed_surface_height
 from ..scene import Scene, SceneError
 from .units import Contact, Units, calibrate_contact, scene_units
 
-TEMPLATES = Path(__file__).resolve().parents[2] / "liggghts_inputs"
+TEMPLATE_DIR = "templates"  # inside the package pycoupling.liggghts
 
 DECK_FILE = "in.liggghts"
 DATA_FILE = "bed.data"
 SERIES_FILE = "flux.txt"
-SNAPSHOT_DIR = "dumps"
-SNAPSHOT_PATTERN = SNAPSHOT_DIR + "/grains.*.txt"
-VTK_PATTERN = SNAPSHOT_DIR + "/grains_*.vtk"
+DUMP_DIR = "dumps"  # LIGGGHTS' own dumps; pycoupling.snapshots converts them
+SNAPSHOT_PATTERN = DUMP_DIR + "/grains.*.txt"
+VTK_PATTERN = DUMP_DIR + "/grains_*.vtk"
 
 #: largest dt / (shortest head-on contact duration) accepted (LIGGGHTS_NOTES:
 #: t_c/7 ran with warnings, t_c/4 lost hundreds of grains).
@@ -48,7 +49,8 @@ class _Template(string.Template):
 
 
 def _template(name: str) -> _Template:
-    return _Template((TEMPLATES / name).read_text())
+    path = resources.files("pycoupling.liggghts").joinpath(TEMPLATE_DIR).joinpath(name)
+    return _Template(path.read_text())
 
 
 def _num(x: float) -> str:

@@ -3,13 +3,17 @@
 ``run(scene, bed, out, progress)`` does, in this order:
 1. build the deck (pycoupling.liggghts.deck.build_deck; SceneError for what
    LIGGGHTS cannot run);
-2. check before starting: the time step against the shortest expected contact
-   duration, the box against the grain sizes and the ranks;
+2. check before starting (RefusedError): the time step against the shortest
+   expected contact duration, the box against the grain sizes and the ranks;
 3. write in.liggghts and bed.data into the run folder;
 4. run the binary under the watchdog (pycoupling.liggghts.launch), screen
    output in screen.txt, LIGGGHTS' log in log.liggghts;
 5. read flux.txt (fix ave/time) back into scene units, and convert the
-   dumps to our VTK snapshots when run.snapshot_interval > 0.
+   dumps to our VTK snapshots when run.snapshot_interval > 0: units of d and
+   t0, scene x along the flow and y up (LIGGGHTS' z), the frame of the
+   event-driven engine's snapshots, with a .pvd time series beside them
+   (pycoupling.snapshots).  The engine version in the summary is the one the
+   binary printed on its screen output.
 
 Time series columns (MODEL.md units): t (t0); flux = (1/L) sum (m_i/m) v_x,i
 over mobile grains, m the sphere of the mean diameter; kinetic_energy and
@@ -29,15 +33,14 @@ import numpy as np
 import pandas as pd
 
 from ..bed import Bed
-from ..errors import EngineError
+from ..errors import EngineError, RefusedError
 from ..fluid import fluid_velocity
-from ..results import TIMESERIES_COLUMNS
 from ..scene import Scene
-from ..snapshots import Snapshot, write_snapshot
-from .deck import (DECK_FILE, MAX_TIMESTEP_RATIO, SERIES_FILE, SNAPSHOT_DIR, Deck, build_deck,
+from ..snapshots import SNAPSHOT_DIR, Snapshot, write_snapshot
+from .deck import (DECK_FILE, DUMP_DIR, MAX_TIMESTEP_RATIO, SERIES_FILE, Deck, build_deck,
                    shortest_contact_s)
 from .launch import LOG_FILE, SCREEN_FILE, Command, watch_run
-from .parse import parse_loop_time, read_dump, read_series
+from .parse import parse_loop_time, parse_version, read_dump, read_series
 
 #: a mobile grain faster than this many sqrt(g d), plus twice the fastest
 #: fluid, is taken as a numerical blow-up (kinetic-energy check of the watchdog)
@@ -45,21 +48,21 @@ BLOWUP_SPEED = 20.0
 
 
 def preflight(scene: Scene, bed: Bed, deck: Deck, out: Path) -> None:
-    """Refuse a run that cannot work, before it starts (EngineError)."""
+    """Refuse a run that cannot work, before it starts (RefusedError)."""
     shortest = shortest_contact_s(scene, bed, deck.contact)
     if deck.dt_s > MAX_TIMESTEP_RATIO * shortest:
-        raise EngineError(
+        raise RefusedError(
             f"time step too large: dt = {deck.dt_s:.3g} s is {deck.dt_s / shortest:.3g} of the "
             f"shortest expected contact ({shortest:.3g} s: the smallest grains at "
             f"{10:g} x contact_velocity); allowed is at most {MAX_TIMESTEP_RATIO:.3g}: "
             "lower liggghts.timestep_fraction or raise liggghts.t_contact", out)
     if bed.n_mobile == 0:
-        raise EngineError("the bed has no mobile grains", out)
+        raise RefusedError("the bed has no mobile grains", out)
     d_max = float(np.max(bed.diameter))
     cutoff = d_max + scene.liggghts.skin
     per_rank = bed.width / scene.liggghts.ranks
     if per_rank < 2.0 * cutoff:
-        raise EngineError(
+        raise RefusedError(
             f"box too small: {bed.width:g} d over {scene.liggghts.ranks} ranks leaves "
             f"{per_rank:.3g} d per rank; needed are at least 2 (largest diameter + skin) = "
             f"{2 * cutoff:.3g} d: use fewer ranks or a wider box", out)
@@ -92,8 +95,10 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     preflight(scene, bed, deck, out)
     for name, text in deck.files.items():
         (out / name).write_text(text)
+    for old in (out / DUMP_DIR).glob("grains*"):  # a previous run's dumps
+        old.unlink()
     if deck.snapshot_steps:
-        (out / SNAPSHOT_DIR).mkdir(exist_ok=True)
+        (out / DUMP_DIR).mkdir(exist_ok=True)
     command = Command.from_scene(scene)
     ke_limit = blowup_limit(scene, bed, velocities)
     bar = None
@@ -122,7 +127,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     loop_s = loop["loop_time_s"]
     steps = deck.steps
     extra = {
-        "engine_version": "LIGGGHTS 3.8 (Debian liggghts)",
+        "engine_version": parse_version(outcome.screen),
         "command": command.argv(DECK_FILE), "ranks": scene.liggghts.ranks,
         "sim_time": steps * deck.dt_s / deck.units.time_s,
         "events": {"steps": steps, "atoms": deck.n_atoms},
@@ -141,6 +146,15 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     return series, extra
 
 
+def engine_version(out: Path) -> str | None:
+    """The LIGGGHTS version that the run in folder `out` printed on its screen
+    output (screen.txt), or None before it started."""
+    try:
+        return parse_version((Path(out) / SCREEN_FILE).read_text(errors="replace"))
+    except OSError:
+        return None
+
+
 def _series(out: Path, deck: Deck) -> pd.DataFrame:
     path = out / SERIES_FILE
     if not path.exists():
@@ -157,7 +171,6 @@ def _series(out: Path, deck: Deck) -> pd.DataFrame:
         "collisions": raw["contacts"].to_numpy(float),
         "step": raw["step"].to_numpy(int),
     })
-    assert all(c in frame.columns for c in TIMESERIES_COLUMNS)
     return frame
 
 
@@ -175,14 +188,12 @@ def snapshot_from_dump(frame: pd.DataFrame, t: float, deck: Deck) -> Snapshot:
 
 def _snapshots(out: Path, deck: Deck) -> int:
     dumps = []
-    for path in (out / SNAPSHOT_DIR).glob("grains.*.txt"):
+    for path in (out / DUMP_DIR).glob("grains.*.txt"):
         step, frame = read_dump(path)
         dumps.append((step, frame))
     dumps.sort(key=lambda item: item[0])
-    folder = out / "snapshots"
-    if (folder / "times.csv").exists():
-        (folder / "times.csv").unlink()
-    for index, (step, frame) in enumerate(dumps):
+    folder = out / SNAPSHOT_DIR
+    for index, (step, frame) in enumerate(dumps):  # index 0 starts the series afresh
         write_snapshot(folder, index, snapshot_from_dump(frame, step * deck.dt_s / deck.units.time_s,
                                                          deck))
     return len(dumps)

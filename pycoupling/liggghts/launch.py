@@ -5,10 +5,12 @@ the number of ranks, all from the scene's [liggghts] table (binary,
 mpi_launcher, ranks), never guessed.  ``watch_run`` starts it in the run
 folder, copies its screen output line by line into screen.txt, and scans every
 line.  It stops the run (SIGTERM, then SIGKILL, to the whole process group) and
-raises EngineError naming the run folder and quoting the first error line on:
-an ERROR line (or Lost atoms, an MPI abort, a segfault), fewer atoms in a
-thermo row than were read, a kinetic energy per mobile grain above
-``ke_limit_j``, the wall-clock limit, or a non-zero exit code.
+raises an EngineError naming the run folder and quoting the first error line,
+of the kind of the failure (pycoupling.errors): LostGrainsError on 'Lost atoms'
+or fewer atoms in a thermo row than were read, BlowUpError on a kinetic energy
+per mobile grain above ``ke_limit_j``, WallClockError at the wall-clock limit,
+and a plain EngineError on any other ERROR line (an MPI abort, a segfault), a
+non-zero exit code or a binary that cannot start.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..errors import EngineError
+from ..errors import BlowUpError, EngineError, LostGrainsError, WallClockError
 from ..scene import Scene
 from .parse import is_error_line, parse_thermo_row
 
@@ -116,7 +118,7 @@ def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float
 
     threading.Thread(target=reader, daemon=True).start()
     header: list[str] | None = None
-    failure: tuple[str, str | None] | None = None
+    failure: tuple[type[EngineError], str, str | None] | None = None
     screen = []
     with open(screen_path, "w", buffering=1) as out:
         out.write(f"# {shlex.join(argv)}\n")
@@ -124,7 +126,8 @@ def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float
         while not done:
             elapsed = time.perf_counter() - start
             if elapsed > wall_time_limit:
-                failure = (f"wall-clock limit of {wall_time_limit:g} s reached", None)
+                failure = (WallClockError, f"wall-clock limit of {wall_time_limit:g} s reached",
+                           None)
                 break
             try:
                 line = lines.get(timeout=min(0.2, max(0.01, wall_time_limit - elapsed)))
@@ -137,8 +140,8 @@ def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float
             screen.append(line)
             text = line.strip()
             if is_error_line(text):
-                failure = ("LIGGGHTS reported an error" if "Lost atoms" not in text
-                           else "grains were lost", text)
+                failure = ((LostGrainsError, "grains were lost", text) if "Lost atoms" in text
+                           else (EngineError, "LIGGGHTS reported an error", text))
                 break
             if text.startswith("Step "):
                 header = text.split()
@@ -149,18 +152,18 @@ def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float
             if row is None:
                 continue
             if n_atoms is not None and "Atoms" in row and row["Atoms"] < n_atoms:
-                failure = (f"grains were lost: {int(row['Atoms'])} of {n_atoms} left "
-                           f"at step {int(row['Step'])}", text)
+                failure = (LostGrainsError, f"grains were lost: {int(row['Atoms'])} of "
+                           f"{n_atoms} left at step {int(row['Step'])}", text)
                 break
             if ke_limit_j is not None and "ke" in row and n_mobile > 0 and \
                     not row["ke"] / n_mobile <= ke_limit_j:
-                failure = (f"kinetic energy blew up: {row['ke'] / n_mobile:.3g} J per mobile grain "
-                           f"> {ke_limit_j:.3g} J at step {int(row['Step'])}", text)
+                failure = (BlowUpError, f"kinetic energy blew up: {row['ke'] / n_mobile:.3g} J per "
+                           f"mobile grain > {ke_limit_j:.3g} J at step {int(row['Step'])}", text)
                 break
             if on_row is not None:
                 on_row(row)
         if failure is not None:
-            _stop(proc, grace=2.0 if failure[1] else 0.0)
+            _stop(proc, grace=2.0 if failure[2] else 0.0)
             # keep what the dying run still printed, for the record
             while True:
                 try:
@@ -175,7 +178,8 @@ def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float
             proc.wait()
     wall = time.perf_counter() - start
     if failure is not None:
-        raise EngineError(failure[0], run_dir, failure[1])
+        kind, reason, line = failure
+        raise kind(reason, run_dir, line)
     if proc.returncode != 0:
         first = next((ln.strip() for ln in screen if ln.strip()), None)
         last = screen[-1].strip() if screen else None

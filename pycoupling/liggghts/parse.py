@@ -5,6 +5,8 @@
 - ``parse_thermo``: thermo rows (header ``Step ...``, numeric rows, WARNING
   lines in between skipped) as a DataFrame;
 - ``parse_loop_time``: ``Loop time of T on P procs for N steps with A atoms``;
+- ``parse_version``: the version line the binary prints first,
+  ``LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, compiled ...)``;
 - ``read_series``: the ``fix ave/time`` file (``# TimeStep`` header, one row
   per output step; values are written with %g, six significant digits);
 - ``read_dump``: one ``dump custom`` file.
@@ -19,6 +21,7 @@ import pandas as pd
 
 _ERROR = re.compile(r"^\s*(ERROR\b.*|.*Lost atoms.*|.*MPI_ABORT.*|.*Segmentation fault.*"
                     r"|.*Signal: Segmentation.*|.*std::bad_alloc.*)$")
+_VERSION = re.compile(r"^\s*LIGGGHTS\s*\(Version\s+(.*)\)\s*$")
 _LOOP = re.compile(r"^Loop time of\s+(\S+)\s+on\s+(\d+)\s+procs?\s+for\s+(\d+)\s+steps"
                    r"\s+with\s+(\d+)\s+atoms")
 
@@ -32,6 +35,16 @@ def first_error_line(text: str) -> str | None:
 
 def is_error_line(line: str) -> bool:
     return bool(_ERROR.match(line))
+
+
+def parse_version(text: str) -> str | None:
+    """The version the binary printed, e.g. 'LIGGGHTS-PUBLIC 3.8.0, compiled
+    2022-01-26-19:42:32 by buildd, git commit unknown', or None without one."""
+    for line in text.splitlines():
+        m = _VERSION.match(line)
+        if m:
+            return m.group(1).strip()
+    return None
 
 
 def parse_loop_time(text: str) -> dict | None:

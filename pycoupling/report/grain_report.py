@@ -5,7 +5,8 @@ Order of ``grain_section``: pick the finished runs of the flux laws and of the
 grains study ([study.grains]) whose folders hold snapshots (other studies'
 snapshots serve those studies); for each, the end of the transient t_sat of its
 Q(t) (analysis.saturation) starts the statistics window, then
-GrainStatistics.compute_run; then the tables, the figures (one velocity-PDF
+GrainStatistics.compute on its snapshots (``grain_statistics``); then the
+tables, the figures (one velocity-PDF
 chart per cross-code pair, the mode shares, the waiting times, the
 segregation of beds with two size classes) and the text.
 """
@@ -17,20 +18,40 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pycoupling.results import read_json, write_atomic
+from analysis.grain_charts import (mode_share_chart, segregation_chart, velocity_pdf_chart,
+                                   waiting_time_chart)
+from analysis.grain_stats import GrainStatistics
+from analysis.saturation import detect_saturation
 
-from .grain_charts import (mode_share_chart, segregation_chart, velocity_pdf_chart,
-                           waiting_time_chart)
-from .grain_stats import GrainStatistics
-from .saturation import detect_saturation
+from ..bed import bed_surface_height
+from ..results import has_snapshots, read_params, read_summary, read_timeseries, \
+    run_snapshots, write_atomic
+from ..scene import scene_from_dict
+from .markdown import md_table
 
 GRAIN_STUDIES = ("", "grains")
+
+
+def grain_statistics(folder: Path, stats: GrainStatistics | None = None,
+                     t_min: float = 0.0, snapshots: list | None = None) -> GrainStatistics:
+    """GrainStatistics computed on a run folder: its snapshots, the box width
+    of its scene and the bed surface its fluid used (summary.json); y_s of
+    each snapshot from pycoupling.bed.bed_surface_height."""
+    stats = GrainStatistics() if stats is None else stats
+    summary = read_summary(folder) or {}
+    if "scene" not in summary:
+        raise ValueError(f"{folder}: no summary.json with the run's scene")
+    width = scene_from_dict(summary["scene"]).width
+    y_s = summary.get("bed_surface_height", summary.get("bed_surface"))
+    snaps = run_snapshots(folder) if snapshots is None else snapshots
+    return stats.compute(snaps, width, None if y_s is None else float(y_s), t_min,
+                         surface_height=bed_surface_height)
 
 
 def _t_min(folder: Path, t_last: float) -> tuple[float, str]:
     """The transient's end from Q(t), or half the run when it is not found."""
     try:
-        ts = pd.read_csv(folder / "timeseries.csv")
+        ts = read_timeseries(folder)
         t_sat = detect_saturation(ts["t"].to_numpy(), ts["flux"].to_numpy()).t_sat
     except Exception:  # noqa: BLE001 - a broken series: fall back below
         t_sat = math.nan
@@ -39,7 +60,7 @@ def _t_min(folder: Path, t_last: float) -> tuple[float, str]:
     return 0.5 * t_last, "half"
 
 
-def grain_table(out: Path, table: pd.DataFrame, stats: GrainStatistics | None = None):
+def grain_table(out: Path, table: pd.DataFrame):
     """(rows frame, {folder: computed GrainStatistics}) of the runs described
     in the module notes."""
     out = Path(out)
@@ -48,17 +69,16 @@ def grain_table(out: Path, table: pd.DataFrame, stats: GrainStatistics | None = 
     pick = table[(table["state"] == "done") & study.fillna("").isin(GRAIN_STUDIES)]
     for _, r in pick.iterrows():
         folder = out / "runs" / r["folder"]
-        if not (folder / "snapshots" / "times.csv").exists():
+        if not has_snapshots(folder):
             continue
         row = {"folder": r["folder"], "engine": r["engine"], "profile": r["profile"],
                "u_star": r["u_star"], "study": r.get("study", ""), "pair_key": r["pair_key"]}
         try:
-            scene = read_json(folder / "params.json")["scene"]
+            scene = (read_params(folder) or read_summary(folder) or {})["scene"]
             row["size_distribution"] = scene["grains"]["size_distribution"]
-            times = [float(line.split(",")[1]) for line in
-                     (folder / "snapshots" / "times.csv").read_text().splitlines() if line]
-            t_min, how = _t_min(folder, max(times))
-            g = GrainStatistics().compute_run(folder, t_min=t_min)
+            snaps = run_snapshots(folder)
+            t_min, how = _t_min(folder, max(s.t for s in snaps))
+            g = grain_statistics(folder, t_min=t_min, snapshots=snaps)
             row.update(g.summary_row())
             row["t_min_from"] = how
             computed[r["folder"]] = g
@@ -76,7 +96,6 @@ def _label(r) -> str:
 def grain_section(out: str | Path, table: pd.DataFrame, fig_dir: Path) -> list[str]:
     """Markdown lines of the section (heading included); writes grainstats.csv
     and the figures."""
-    from .report import _md_table
 
     out = Path(out)
     frame, computed = grain_table(out, table)
@@ -112,14 +131,14 @@ def grain_section(out: str | Path, table: pd.DataFrame, fig_dir: Path) -> list[s
     ok = ok.assign(label=[_label(r) for _, r in ok.iterrows()]).sort_values(
         ["study", "profile", "u_star", "size_distribution", "engine"])
     lines += ["### Transport modes and waiting times", ""]
-    lines.append(_md_table(ok, ["label", "t_min", "n_snapshots", "share_rest", "share_creep",
+    lines.append(md_table(ok, ["label", "t_min", "n_snapshots", "share_rest", "share_creep",
                                 "share_saltation", "saltation_of_moving", "n_waits",
                                 "wait_mean", "wait_median", "hop_mean", "snapshot_interval"],
                            ["run", "t_min", "snapshots", "rest", "creep", "saltation",
                             "saltation / moving", "rests", "mean wait", "median wait",
                             "mean hop", "resolution"]))
     lines += ["### Velocities of moving grains", ""]
-    lines.append(_md_table(ok, ["label", "n_moving_samples", "vx_mean", "vx_std", "vx_skewness",
+    lines.append(md_table(ok, ["label", "n_moving_samples", "vx_mean", "vx_std", "vx_skewness",
                                 "vx_kurtosis", "vy_mean", "vy_std", "vy_skewness",
                                 "vy_kurtosis"],
                            ["run", "samples", "<v_x>", "sd v_x", "skew v_x", "kurt v_x",
@@ -132,7 +151,7 @@ def grain_section(out: str | Path, table: pd.DataFrame, fig_dir: Path) -> list[s
               "polydisperse one). Segregation index S = 2 (<y>_large - <y>_small) / "
               "(<y>_large + <y>_small): S > 0 large grains on top, 0 mixed; S at t = 0 is the "
               "deposited bed's, S over the window is its mean from t_min.", ""]
-    lines.append(_md_table(seg, ["label", "mean_y_small", "mean_y_large", "mean_h_small",
+    lines.append(md_table(seg, ["label", "mean_y_small", "mean_y_large", "mean_h_small",
                                  "mean_h_large", "initial_segregation_index",
                                  "segregation_index"],
                            ["run", "<y> small", "<y> large", "<h> small", "<h> large",

@@ -1,4 +1,6 @@
-"""The report of a sweep: OUT/report.md with tables (CSV) and figures (PNG).
+"""The report of a sweep: OUT/report.md with tables (CSV) and figures (PNG),
+built from OUT/plan.json (pycoupling.sweepplan) and the run folders
+(pycoupling.results) alone: it never plans the sweep again.
 
 Order of ``write_report``:
 1. collect the plan's runs and their states (done, failed, missing);
@@ -15,7 +17,6 @@ Order of ``write_report``:
 """
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from pathlib import Path
@@ -23,79 +24,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pycoupling.results import read_json, write_atomic
+from analysis.charts import cross_code_chart, flux_law_chart, timeseries_chart
+from analysis.fits import FORM_TEXT, FORMS, fit_flux_law
 
-from .charts import cross_code_chart, flux_law_chart, timeseries_chart
-from .fits import FORM_TEXT, FORMS, fit_flux_law
-from .saturation import detect_saturation
+from ..results import read_params, read_timeseries, write_atomic
+from ..sweepplan import read_plan
+from .grain_report import grain_section
+from .markdown import fmt, md_table, value_ci
+from .runs import collect, saturation_table
+from .study_report import study_sections
 
 REFERENCE_ALPHA = {"log": 2.0, "parabolic": 3.0}
 AGREEMENT_Z = 2.0
 MIN_SATURATED_MOVING = 4  # saturated runs with transport needed to fit on them alone  # the codes agree at a u* when |Q_e - Q_l| < 2 sigma of the difference
-
-
-def _sha(path: Path) -> str:
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
-    except OSError:
-        return ""
-
-
-def collect(out: Path, runs=None) -> pd.DataFrame:
-    """One row per planned run: folder, engine, profile (label), fluid
-    profile, u_star, hash, pair_key, state, reason, bed_sha."""
-    from pycoupling.sweep import run_state
-
-    out = Path(out)
-    if runs is None:
-        plan = pd.read_csv(out / "plan.csv")
-        names = list(plan["folder"])
-    else:
-        names = [r.folder_name for r in runs]
-    rows = []
-    for name in names:
-        folder = out / "runs" / name
-        try:
-            params = read_json(folder / "params.json")
-        except (OSError, ValueError):
-            continue
-        state = run_state(folder)
-        reason = ""
-        wall = math.nan
-        if state != "missing":
-            summary = read_json(folder / "summary.json")
-            reason = str(summary.get("reason") or "")
-            wall = summary.get("wall_time_s") or math.nan
-        rows.append({"folder": name, "engine": params["engine"], "profile": params["profile"],
-                     "fluid_profile": params["scene"]["fluid"]["profile"],
-                     "u_star": float(params["u_star"]), "hash": params["hash"],
-                     "pair_key": params["pair_key"], "state": state, "reason": reason,
-                     "wall_time_s": wall, "bed_sha": _sha(folder / "bed.csv"),
-                     "duration": params["scene"]["run"]["duration"],
-                     "study": params.get("study", "")})
-    return pd.DataFrame(rows, columns=["folder", "engine", "profile", "fluid_profile",
-                                       "u_star", "hash", "pair_key", "state", "reason",
-                                       "wall_time_s", "bed_sha", "duration", "study"])
-
-
-def saturation_table(out: Path, table: pd.DataFrame) -> pd.DataFrame:
-    rows = []
-    for _, r in table.iterrows():
-        row = r.to_dict()
-        if r["state"] == "done":
-            try:
-                ts = pd.read_csv(Path(out) / "runs" / r["folder"] / "timeseries.csv")
-                row.update(detect_saturation(ts["t"].to_numpy(), ts["flux"].to_numpy()).as_row())
-            except Exception as exc:  # a broken series must not stop the report
-                row.update({"saturated": False, "reasons": f"analysis failed: {exc}"})
-        rows.append(row)
-    frame = pd.DataFrame(rows, columns=None if rows else table.columns)  # no runs: no rows
-    for col in ("Q_s", "Q_s_err", "t_sat", "saturated", "extra_time", "reasons", "n_eff",
-                "tau_int"):
-        if col not in frame.columns:
-            frame[col] = np.nan
-    frame["saturated"] = frame["saturated"].fillna(False).astype(bool)
-    return frame
 
 
 def flux_laws(sat: pd.DataFrame) -> pd.DataFrame:
@@ -167,36 +108,6 @@ def cross_code(sat: pd.DataFrame) -> pd.DataFrame:
     return frame.sort_values(["profile", "u_star"]).reset_index(drop=True)
 
 
-def _fmt(v, digits=3) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "yes" if v else "no"
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    if isinstance(v, (float, np.floating)):
-        return f"{v:.{digits}g}"
-    return str(v)
-
-
-def _md_table(frame: pd.DataFrame, columns: list[str], headers: list[str] | None = None) -> str:
-    if not len(frame):
-        return "(none)\n"
-    headers = headers or columns
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    for _, r in frame.iterrows():
-        lines.append("| " + " | ".join(_fmt(r.get(c)) for c in columns) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def _value_ci(row, name) -> str:
-    v = row.get(name)
-    if v is None or not isinstance(v, float) or not math.isfinite(v):
-        return "-"
-    lo, hi = row.get(f"{name}_lo"), row.get(f"{name}_hi")
-    if lo is None or not math.isfinite(lo):
-        return f"{v:.3g} (fixed)"
-    return f"{v:.3g} [{lo:.3g}, {hi:.3g}]"
-
-
 def _cross_code_text(pairs: pd.DataFrame, sat: pd.DataFrame, scene: dict | None) -> str:
     if not len(pairs):
         return ("No cross-code pair has both runs finished: nothing to compare yet.\n")
@@ -251,12 +162,14 @@ def _cross_code_text(pairs: pd.DataFrame, sat: pd.DataFrame, scene: dict | None)
     return "\n".join(lines) + "\n"
 
 
-def write_report(out: str | Path, runs=None, spec=None, command: str | None = None) -> Path:
-    """Write OUT/report.md and its tables and figures; returns the report's path."""
+def write_report(out: str | Path) -> Path:
+    """Write OUT/report.md and its tables and figures from OUT/plan.json and
+    the run folders; returns the report's path."""
     out = Path(out)
+    plan = read_plan(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    table = collect(out, runs)
+    table = collect(out, plan)
     # study runs ([study.NAME] of the sweep) have their own sections, not the flux laws
     sat = saturation_table(out, table[table["study"] == ""])
     write_atomic(out / "saturation.csv", sat.to_csv(index=False, float_format="%.6g"))
@@ -281,7 +194,7 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
             for idx in sorted({0, len(ge) // 2, len(ge) - 1}):
                 r = ge.iloc[idx]
                 try:
-                    ts = pd.read_csv(out / "runs" / r["folder"] / "timeseries.csv")
+                    ts = read_timeseries(out / "runs" / r["folder"])
                 except (OSError, ValueError):
                     continue
                 examples.append((f"{engine} u*={r['u_star']:g}", ts, r["t_sat"], r["Q_s"],
@@ -292,30 +205,28 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
     if len(pairs):
         figures.append(("Cross-code ratio", cross_code_chart(pairs, fig_dir / "crosscode.png")))
 
-    name = spec.name if spec is not None else out.name
+    name = plan.name or out.name
     counts = table["state"].value_counts().to_dict()
     scene0 = None
-    if runs:  # the LIGGGHTS settings are those of a LIGGGHTS run
-        scene0 = next((r.scene for r in runs if r.engine == "liggghts"), runs[0].scene).to_dict()
+    if len(table):  # the LIGGGHTS settings are those of a LIGGGHTS run
+        first = table.sort_values("engine", key=lambda e: e != "liggghts").iloc[0]
+        scene0 = (read_params(out / "runs" / first["folder"]) or {}).get("scene")
     lines = [f"# Sweep {name}", "",
              f"Written {time.strftime('%Y-%m-%d %H:%M:%S')}. Units: u* in sqrt(g d), Q in "
              "mean-grain masses per t0 per d of width, t in t0 (MODEL.md).", "",
              "## Commands", "", "```"]
-    lines.append(command or f"python -m pycoupling.cli sweep <sweep file> --out {out}")
+    lines.append(plan.command or f"pycoupling sweep <sweep file> --out {out}")
     lines += ["```", "",
               "Running the same command again skips finished runs, redoes missing or "
               "broken ones (add `--retry-failed` to redo failed ones too) and rewrites "
-              "this report. The sweep file used is copied to `sweep.toml`, the plan of runs "
-              "to `plan.csv`.", "",
+              "this report (`pycoupling report FOLDER` rewrites it alone). The sweep file "
+              "used is copied to `sweep.toml`, the plan of runs to `plan.json`.", "",
               "## Runs", "",
               f"{len(table)} planned: {counts.get('done', 0)} finished, "
               f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing.", ""]
     # failures of the stability map and of accuracy points are measured outcomes,
-    # listed in their own sections (pycoupling.studies.expected_failures)
-    from pycoupling.studies import expected_failures
-    outcomes = expected_failures(spec) if spec is not None else set()
-    failed = table[(table["state"] == "failed") & (table["study"] != "stability")
-                   & ~table["folder"].isin(outcomes)]
+    # listed in their own sections (plan.json's expected_failure)
+    failed = table[(table["state"] == "failed") & ~table["expected_failure"].astype(bool)]
     n_outcomes = int((table["state"] == "failed").sum()) - len(failed)
     if n_outcomes:
         lines += [f"{n_outcomes} of the failed runs belong to the accuracy and stability "
@@ -334,7 +245,7 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
               "saturated when n_eff < 20, when its plateau drifts (halves differ by > 3 "
               "sigma) or when a fitted transient outlasts 3/4 of the run; `extra_time` is "
               "then how much longer it should run (table: `saturation.csv`).", ""]
-    lines.append(_md_table(sat[sat["state"] == "done"].sort_values(["profile", "engine", "u_star"]),
+    lines.append(md_table(sat[sat["state"] == "done"].sort_values(["profile", "engine", "u_star"]),
                            ["engine", "profile", "u_star", "Q_s", "Q_s_err", "t_sat", "tau_int",
                             "n_eff", "saturated", "extra_time", "reasons"],
                            ["engine", "profile", "u*", "Q_s", "err", "t_sat", "tau_int", "n_eff",
@@ -354,17 +265,17 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
                   "corr(u_t, alpha) | chi2/dof |", "|---|---|---|---|---|---|---|---|---|---|"]
         for _, r in power.iterrows():
             lines.append(f"| {r['engine']} | {r['profile']} | {r['basis']} | {r['n_points']} | "
-                         f"{_value_ci(r, 'u_t')} | {_value_ci(r, 'alpha')} | "
-                         f"{_fmt(r.get('alpha_ref'))} | {_fmt(r.get('alpha_ref_in_ci'))} | "
-                         f"{_fmt(r.get('u_t_alpha_correlation'))} | {_fmt(r['reduced_chi2'])} |"
+                         f"{value_ci(r, 'u_t')} | {value_ci(r, 'alpha')} | "
+                         f"{fmt(r.get('alpha_ref'))} | {fmt(r.get('alpha_ref_in_ci'))} | "
+                         f"{fmt(r.get('u_t_alpha_correlation'))} | {fmt(r['reduced_chi2'])} |"
                          + ("" if r["ok"] else f" {r['message']}"))
         lines += ["", "### All forms", "",
                   "| engine | profile | law | A | u_t | chi2/dof | delta AIC |",
                   "|---|---|---|---|---|---|---|"]
         for _, r in laws.iterrows():
             lines.append(f"| {r['engine']} | {r['profile']} | {FORM_TEXT[r['form']]} | "
-                         f"{_value_ci(r, 'A')} | {_value_ci(r, 'u_t')} | "
-                         f"{_fmt(r['reduced_chi2'])} | {_fmt(r.get('delta_aic'))} |")
+                         f"{value_ci(r, 'A')} | {value_ci(r, 'u_t')} | "
+                         f"{fmt(r['reduced_chi2'])} | {fmt(r.get('delta_aic'))} |")
         lines.append("")
     else:
         lines += ["(no finished runs to fit)", ""]
@@ -373,16 +284,14 @@ def write_report(out: str | Path, runs=None, spec=None, command: str | None = No
               "the same initial bed (checked: `same bed` compares the bed files' hashes). "
               f"They agree at a u* when |Q_edmd - Q_LIGGGHTS| < {AGREEMENT_Z:g} sigma of the "
               "difference. Table: `crosscode.csv`.", ""]
-    lines.append(_md_table(pairs, ["profile", "u_star", "Q_edmd", "Q_edmd_err", "Q_liggghts",
+    lines.append(md_table(pairs, ["profile", "u_star", "Q_edmd", "Q_edmd_err", "Q_liggghts",
                                    "Q_liggghts_err", "ratio", "ratio_err", "agree", "same_bed",
                                    "both_saturated"],
                            ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
                             "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
-    from .study_report import study_sections  # speed against accuracy; where methods fail
-    lines += study_sections(out, table, spec, fig_dir)
-    from .grain_report import grain_section  # '## Grain statistics', runs with snapshots
-    lines += grain_section(out, table, fig_dir)
+    lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
+    lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
     lines += ["## Figures", ""]
     for caption, path in figures:
         lines.append(f"![{caption}]({path.relative_to(out)})")
