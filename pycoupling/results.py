@@ -74,7 +74,7 @@ def make_folder(path: str | Path, what: str = "run folder") -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
-        raise PathError(f"{what} {str(path)!r} cannot be made: a file of that name exists") \
+        raise PathError(f"{what} {str(path)!r} cannot be made: it is a file, not a folder") \
             from None
     except NotADirectoryError:
         parent = next((p for p in path.parents if p.exists()), path.parent)

@@ -2,9 +2,10 @@
 
 Order of ``run_scene``: check the engine name and refuse, before anything is
 written, a scene that would need more memory than the machine has or whose
-bed would take too long to deposit (ResourceError); make the folder and clear
-a previous run's results from it; build (or read) the initial bed and write
-it as bed.csv; run the engine; write timeseries.csv, then summary.json last,
+bed would take too long to deposit (ResourceError), or a given bed file that
+does not fit the scene; make the folder and clear a previous run's results
+from it; build the initial bed (unless given) and write it as bed.csv; run
+the engine; write timeseries.csv, then summary.json last,
 with the provenance (pycoupling.provenance and the engine's version).  A
 summary with status 'ok' therefore means the run is complete.  A failed run
 writes a summary with status 'failed', its reason and its error_type (the
@@ -17,7 +18,7 @@ import traceback
 from pathlib import Path
 
 from . import __version__
-from .bed import build_bed, check_deposition_time, read_bed, write_bed
+from .bed import build_bed, check_bed, check_deposition_time, read_bed, write_bed
 from .errors import EngineError, InelasticCollapseError, LostGrainsError, StallError, \
     WallClockError
 from .provenance import provenance
@@ -69,15 +70,21 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     """Run `scene` on `engine` ('edmd' or 'liggghts') in folder `out`.
 
     bed_file: start from this bed instead of building one (cross-code runs
-    share one bed).  Returns the summary dict that is also written.
+    share one bed); it must fit the scene (pycoupling.bed.check_bed).
+    Returns the summary dict that is also written.
     """
     run = _engine(engine)
     check_resources(scene)
-    if bed_file is None:
+    bed = None
+    if bed_file is not None:
+        bed = read_bed(bed_file)
+        check_bed(bed, scene)
+    else:
         check_deposition_time(scene)
     out = make_folder(out)
     start_run(out)
-    bed = read_bed(bed_file) if bed_file is not None else build_bed(scene, progress=progress)
+    if bed is None:
+        bed = build_bed(scene, progress=progress)
     write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,

@@ -100,3 +100,67 @@ def test_deposited_bed_rests_on_supports():
         angle = np.where(angle < -np.pi / 2, angle + 2 * np.pi, angle)
         right, left = angle[angle <= np.pi / 2], angle[angle >= np.pi / 2]
         assert len(right) and len(left) and left.max() - right.min() <= np.pi + 1e-12, i
+
+
+# -- scenes too large for the machine, refused up front ---------------------------
+def test_memory_estimate_and_refusal():
+    from pycoupling.scene import (BYTES_PER_GRAIN, ResourceError, check_resources,
+                                  memory_estimate)
+
+    small = load_scene("saltation-log", {"box.width": 40.0, "bed.n_grains": 300})
+    est = memory_estimate(small)
+    # 300 grains and 40 bottom grains (40 d / 1 d); cells of 1.1 x 1.1 d up to 40 d
+    # above a bed of 300 * (pi/4)(1 + 0.01/3) / (40 * 0.8) + 1 = 8.4 d
+    assert est["grains"] == 340
+    assert est["cells"] == pytest.approx((40 / 1.21) * (8.39 + 40) / 1.21, rel=1e-2)
+    assert est["bytes"] == pytest.approx(BYTES_PER_GRAIN * 340 + 16 * est["cells"])
+    check_resources(small, memory=10 * est["bytes"])
+    with pytest.raises(ResourceError, match=r"box.width = 40 d .* more than this machine's"):
+        check_resources(small, memory=int(est["bytes"] / 2))
+    # the 1e12 d box: 1e12 bottom grains alone are a petabyte
+    huge = load_scene("saltation-log", {"box.width": 1e12})
+    assert memory_estimate(huge)["grains"] == pytest.approx(1e12, rel=1e-9)
+    with pytest.raises(ResourceError, match="PiB of memory"):
+        check_resources(huge, memory=64 * 2 ** 30)
+
+
+def test_slow_deposition_is_refused_with_the_estimate():
+    from pycoupling.bed import check_deposition_time, deposition_seconds
+    from pycoupling.scene import ResourceError
+
+    tall = load_scene("saltation-log", {"bed.n_grains": 10_000_000, "box.width": 20.0})
+    # n^2 / columns = (1e7)^2 / 18 columns at 40 ns: about 2.2e5 s
+    assert deposition_seconds(tall) == pytest.approx(4e-8 * 1e14 / 18, rel=0.01)
+    with pytest.raises(ResourceError, match=r"about 2.57 days .* run.wall_time_limit = 3600 s"):
+        check_deposition_time(tall)
+    with pytest.raises(ResourceError):
+        build_bed(tall)  # refused before depositing a single grain
+    normal = load_scene("saltation-log")
+    assert deposition_seconds(normal) < 0.1
+    check_deposition_time(normal)
+    assert deposition_seconds(load_scene("hard-disk-gas")) == 0.0
+
+
+def test_deposition_in_chunks_is_the_same_bed_and_shows_progress(monkeypatch, capsys):
+    import pycoupling.bed as bed_module
+
+    scene = load_scene("saltation-log", {"box.width": 20.0, "bed.n_grains": 500})
+    whole = build_bed(scene)
+    monkeypatch.setattr(bed_module, "DEPOSITION_CHUNK", 7)
+    chunked = build_bed(scene, progress=True)
+    assert np.array_equal(whole.x, chunked.x) and np.array_equal(whole.y, chunked.y)
+    assert "depositing the bed" in capsys.readouterr().err
+
+
+def test_sweep_refuses_a_scene_too_large_before_anything_runs(tmp_path):
+    from pycoupling.sweep import plan, run_sweep
+    from pycoupling.sweepfile import SweepError, load_sweep
+
+    path = tmp_path / "big.toml"
+    path.write_text('engines = ["edmd"]\n[set]\n"box.width" = 1e12\n'
+                    '[profile.log]\nscene = "saltation-log"\nu_star = [0.3]\n')
+    with pytest.raises(SweepError, match="run edmd-log-u0.3-.*memory"):
+        plan(load_sweep(path))
+    with pytest.raises(SweepError):
+        run_sweep(load_sweep(path), tmp_path / "out")
+    assert not (tmp_path / "out").exists()
