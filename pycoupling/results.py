@@ -2,10 +2,12 @@
 state.  This module owns the folder's format; everything else reads and
 writes a run folder through it.
 
-DIR/summary.json    the scene, engine, seed, status, timings, events, the
-                    measured means (``flux_summary``), the provenance
-                    (pycoupling.provenance) and, for a failed run, its reason
-                    and error_type (the class name of pycoupling.errors)
+DIR/summary.json    the scene, engine, seed, status, timings (wall_time_s of
+                    the engine; started_at and finished_at in Unix seconds),
+                    events, the measured means (``flux_summary``), the
+                    provenance (pycoupling.provenance, with the engine's
+                    version) and, for a failed run, its reason and error_type
+                    (the class name of pycoupling.errors)
 DIR/timeseries.csv  one row per output interval; columns at least
                     t, flux, kinetic_energy, rotational_energy, collisions
 DIR/bed.csv         the initial grains (pycoupling.bed)

@@ -89,7 +89,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
                "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
-               "provenance": provenance()}
+               "provenance": provenance(), "started_at": time.time()}
     start = time.perf_counter()
     try:
         series, extra = run(scene, bed, out, progress)
@@ -105,6 +105,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
                        traceback.format_exc(), time.perf_counter() - start)
         raise
     summary["wall_time_s"] = time.perf_counter() - start
+    summary["finished_at"] = time.time()
     write_timeseries(out, series)
     summary.update(extra)
     summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}

@@ -226,6 +226,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
     if workers is not None and workers < 1:
         raise SweepError(f"--workers {workers}: the local cluster needs at least 1 core")
     runs = plan(spec)
+    if scheduler is None:  # a run that could never get its cores: refused before writing
+        local_cluster_shape(workers or os.cpu_count() or 1, max(cores_of(r) for r in runs))
     out = make_folder(out, "sweep folder").resolve()
     runs_dir = make_folder(out / "runs", "sweep folder")
     write_atomic(out / "sweep.toml", spec.source_text)

@@ -14,7 +14,7 @@ from pycoupling.liggghts.deck import build_deck
 from pycoupling.liggghts.engine import preflight, snapshot_from_dump
 from pycoupling.liggghts.launch import Command
 from pycoupling.liggghts.parse import (first_error_line, parse_loop_time, parse_thermo,
-                                       read_dump, read_series)
+                                       parse_version, read_dump, read_series)
 from pycoupling.liggghts.units import (calibrate_contact, hertz_input_restitution,
                                        hertz_reduced_contact, scene_units)
 from pycoupling.errors import EngineError
@@ -163,6 +163,25 @@ def test_parse_thermo_and_loop_time():
     assert loop == {"loop_time_s": pytest.approx(0.0369579), "procs": 1, "steps": 4000,
                     "atoms": 50}
     assert first_error_line(text) is None
+
+
+def test_parse_version_from_the_screen_output():
+    text = (DATA / "liggghts_screen_ok.txt").read_text()
+    assert parse_version(text) == ("LIGGGHTS-PUBLIC 3.8.0, compiled 2022-01-26-19:42:32 by "
+                                   "buildd, git commit unknown")
+    other = text.replace("3.8.0", "3.9.1")  # read from the output, not assumed
+    assert parse_version(other).startswith("LIGGGHTS-PUBLIC 3.9.1,")
+    assert parse_version("Reading data file ...\n") is None
+
+
+def test_templates_are_package_data():
+    """Read through importlib.resources from the package, not from the source tree."""
+    from importlib import resources
+
+    names = {p.name for p in resources.files("pycoupling.liggghts").joinpath(
+        deckmod.TEMPLATE_DIR).iterdir()}
+    assert {"slab.in", "gravity.in", "drag_log.in", "drag_parabolic.in", "contact_hertz.in",
+            "contact_hooke.in", "dump_snapshots.in", "dump_vtk.in"} <= names
 
 
 def test_parse_thermo_skips_warning_lines():

@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 
 from pycoupling.bed import Bed, bed_surface_height
-from pycoupling.errors import EngineError
+from pycoupling.errors import (BlowUpError, EngineError, LostGrainsError, RefusedError,
+                               WallClockError)
 from pycoupling.fluid import fluid_velocity
 from pycoupling.liggghts import engine
 from pycoupling.liggghts.launch import Command, watch_run
@@ -138,13 +139,14 @@ def test_broken_deck_is_an_engine_error(tmp_path, ranks):
     (tmp_path / "in.bad").write_text("units si\natom_style granular\nnot_a_command 1 2\n")
     with pytest.raises(EngineError) as info:
         watch_run(Command(ranks=ranks), "in.bad", tmp_path, wall_time_limit=30)
+    assert type(info.value) is EngineError  # none of the specific kinds
     assert "ERROR" in info.value.first_error_line
     assert str(tmp_path) in str(info.value)
 
 
 def test_too_large_time_step_is_refused_before_running(tmp_path):
     scene = _scene(**{"liggghts.timestep_fraction": 0.3})
-    with pytest.raises(EngineError, match="time step too large"):
+    with pytest.raises(RefusedError, match="time step too large"):
         engine.run(scene, load_bed(scene), tmp_path)
     assert not (tmp_path / "screen.txt").exists()
 
@@ -154,7 +156,7 @@ def test_lost_grains_are_an_engine_error(tmp_path):
     scene = _scene(**{"run.duration": 3.0})
     bed = Bed(np.array([2.0, 6.0]), np.array([0.25, 0.5]), np.ones(2),
               np.array([True, False]), 10.0)
-    with pytest.raises(EngineError, match="grains were lost") as info:
+    with pytest.raises(LostGrainsError, match="grains were lost") as info:
         engine.run(scene, bed, tmp_path)
     assert "Lost atoms" in info.value.first_error_line
 
@@ -164,14 +166,14 @@ def test_kinetic_energy_blowup_stops_the_run(tmp_path):
     deck = engine.build_deck(scene, load_bed(scene))
     for name, text in deck.files.items():
         (tmp_path / name).write_text(text)
-    with pytest.raises(EngineError, match="kinetic energy blew up"):
+    with pytest.raises(BlowUpError, match="kinetic energy blew up"):
         watch_run(Command(), "in.liggghts", tmp_path, 30, deck.n_atoms, deck.n_mobile,
                   ke_limit_j=1e-30)
 
 
 def test_wall_clock_limit_stops_the_run(tmp_path):
     scene = _scene(**{"run.duration": 500.0, "run.wall_time_limit": 1.0})
-    with pytest.raises(EngineError, match="wall-clock limit"):
+    with pytest.raises(WallClockError, match="wall-clock limit"):
         engine.run(scene, load_bed(scene), tmp_path)
 
 

@@ -179,18 +179,45 @@ def test_tiny_sweep_killed_and_resumed(tmp_path):
     assert all(starts(f) <= 2 for f in folders)
 
 
+def test_local_cluster_shape_gives_every_run_its_cores():
+    from pycoupling.sweep import local_cluster_shape
+
+    assert local_cluster_shape(2, 1) == (2, 1)  # one-rank runs: one-threaded processes
+    assert local_cluster_shape(2, 2) == (1, 2)  # two ranks: one worker holding both cores
+    assert local_cluster_shape(5, 2) == (2, 2)
+    with pytest.raises(SweepError, match="needs 2 cores"):
+        local_cluster_shape(1, 2)
+
+
 @needs_engines
 @pytest.mark.liggghts
 def test_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
     # a second profile whose LIGGGHTS binary does not exist: its runs fail in
-    # the real engine's launcher, the others must finish
+    # the real engine's launcher, the others must finish.  Two MPI ranks a run
+    # on two cores: the runs declare 2 cores each (dask resources), so they
+    # run one at a time.
     extra = ('[profile.broken]\nscene = "saltation-log"\nu_star = [0.25]\n'
-             'set = { "liggghts.binary" = "/nonexistent/liggghts" }\n')
+             'set = { "liggghts.binary" = "/nonexistent/liggghts" }\n'
+             '[engine.liggghts]\n"liggghts.ranks" = 2\n')
     sweep_file = write_sweep(tmp_path, engines=("liggghts",), extra=extra)
     out = tmp_path / "out"
-    result = subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, text=True,
-                            timeout=300)
+    one_core = subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, text=True,
+                              timeout=300)
+    assert one_core.returncode == 2 and "needs 2 cores" in one_core.stderr
+    assert not out.exists()  # refused before anything was written
+    cmd = sweep_cmd(sweep_file, out)
+    cmd[cmd.index("--workers") + 1] = "2"
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert result.returncode == 1, result.stdout + result.stderr  # 1: some runs failed
+    assert set(read_plan(out).runs["cores"]) == {2}
+    spans = []
+    for f in (out / "runs").glob("*"):
+        s = json.loads((f / "summary.json").read_text())
+        if s["status"] == "ok":
+            assert s["ranks"] == 2
+            spans.append((s["started_at"], s["finished_at"]))
+    (a0, a1), (b0, b1) = sorted(spans)
+    assert a1 <= b0, "two 2-rank runs overlapped on a 2-core cluster"
     folders = {f.name.split("-")[1] + f.name.split("-")[2]: f for f in (out / "runs").glob("*")}
     bad = folders["brokenu0.25"]
     assert run_state(bad) == "failed"
@@ -201,8 +228,8 @@ def test_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
     assert "1 failed" in report and bad.name in report
 
     # kept on a rerun, redone with --retry-failed
-    subprocess.run(sweep_cmd(sweep_file, out), capture_output=True, timeout=300)
+    subprocess.run(cmd, capture_output=True, timeout=300)
     assert starts(bad) == 1
-    subprocess.run(sweep_cmd(sweep_file, out, "--retry-failed"), capture_output=True, timeout=300)
+    subprocess.run(cmd + ["--retry-failed"], capture_output=True, timeout=300)
     assert starts(bad) == 2 and run_state(bad) == "failed"
     assert starts(folders["logu0.2"]) == 1
