@@ -1,0 +1,6 @@
+"""python -m pycoupling: the command line (pycoupling.cli)."""
+import sys
+
+from .cli import main
+
+sys.exit(main())

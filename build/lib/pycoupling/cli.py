@@ -1,0 +1,147 @@
+"""Command line: pycoupling run | scenes | sweep | report | bench (also
+``python -m pycoupling``).
+
+Exit status: 0 when everything asked for finished; 1 when a run failed (for a
+sweep: a run whose failure is not a measured outcome of its study); 2 for bad
+input, a bad value or a bad path, found before anything runs and named in one
+line on stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import EngineError, InputError, PathError
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .runner import run_scene
+    from .scene import load_scene
+
+    overrides = list(args.set or [])
+    if args.np is not None:
+        overrides.append(f"liggghts.ranks={args.np}")
+    scene = load_scene(args.scene, overrides)
+    if args.bed is not None and not Path(args.bed).is_file():
+        raise PathError(f"--bed {args.bed}: no such bed file")
+    out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{args.engine}-{scene.digest()}"
+    summary = run_scene(scene, args.engine, out, progress=sys.stderr.isatty() and not args.quiet,
+                        bed_file=args.bed)
+    line = f"{args.engine} {scene.name}: {summary['status']} in {summary['wall_time_s']:.1f} s"
+    if "mean_flux" in summary:
+        line += f", mean flux {summary['mean_flux']:.4g} +- {summary['mean_flux_err']:.2g}"
+    print(line + f" -> {out}")
+    return 0
+
+
+def _scenes(args: argparse.Namespace) -> int:
+    from .scene import shipped_scenes
+
+    for name in shipped_scenes():
+        print(name)
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    """Run the sweep, then write its report from plan.json and the run folders."""
+    from .report import write_report
+    from .sweep import run_sweep
+    from .sweepfile import load_sweep
+
+    spec = load_sweep(args.sweep_file)
+    out = Path(args.out) if args.out else Path("sweeps") / spec.name
+    command = shlex.join(["pycoupling", "sweep", args.sweep_file, "--out", str(out)]
+                         + (["--scheduler", args.scheduler] if args.scheduler else [])
+                         + (["--workers", str(args.workers)] if args.workers else [])
+                         + (["--retry-failed"] if args.retry_failed else []))
+    progress = sys.stderr.isatty() or bool(os.environ.get("PYCOUPLING_PROGRESS"))
+    result = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
+                       retry_failed=args.retry_failed, progress=progress, command=command)
+    report = write_report(result.out)
+    failed = result.real_failures
+    outcomes = [n for n in result.failed + result.kept_failed if n in result.outcomes]
+    print(f"sweep {spec.name}: {len(result.runs)} runs, {len(result.skipped)} already done, "
+          f"{len(result.ran)} run now, {len(failed)} failed -> {report}"
+          + (f" ({len(outcomes)} runs of the accuracy and stability studies failed as "
+             "measured outcomes)" if outcomes else ""))
+    for name in failed:
+        print(f"  failed: {name}")
+    return 1 if failed else 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    print(write_report(Path(args.sweep_folder)))
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from .bench import main as bench_main
+    from .results import make_folder
+
+    make_folder(Path(args.out).parent, "folder of --out")  # before minutes of measuring
+    return bench_main((["--quick"] if args.quick else []) + ["--out", args.out]
+                      + (["--no-liggghts"] if args.no_liggghts else []))
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pycoupling", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"pycoupling {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one scene on one engine")
+    run.add_argument("scene", help="a scene TOML file or a shipped scene name")
+    run.add_argument("--engine", choices=("edmd", "liggghts"), default="edmd")
+    run.add_argument("--out", help="run folder (default runs/NAME-ENGINE-HASH)")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a scene value by its dotted key, e.g. fluid.u_star=0.3")
+    run.add_argument("--np", type=int, help="LIGGGHTS MPI ranks (liggghts.ranks)")
+    run.add_argument("--bed", help="start from this bed CSV instead of building one")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_run)
+    scenes = sub.add_parser("scenes", help="list the shipped scenes")
+    scenes.set_defaults(func=_scenes)
+    sweep = sub.add_parser("sweep", help="run a sweep file and write its report")
+    sweep.add_argument("sweep_file", help="a sweep TOML file or a shipped sweep name")
+    sweep.add_argument("--out", help="sweep output folder (default sweeps/NAME)")
+    sweep.add_argument("--scheduler", help="address of an existing dask scheduler (its "
+                       "workers declare their cores: --resources cores=N)")
+    sweep.add_argument("--workers", type=int,
+                       help="cores of the local dask cluster (default: all of this machine's)")
+    sweep.add_argument("--retry-failed", action="store_true",
+                       help="redo failed runs too (default: keep them, listed in the report)")
+    sweep.set_defaults(func=_sweep)
+    report = sub.add_parser("report", help="write a sweep folder's report again from its "
+                            "plan.json and run folders")
+    report.add_argument("sweep_folder", help="the --out folder of a sweep")
+    report.set_defaults(func=_report)
+    bench = sub.add_parser("bench", help="speed figures (what make bench runs)")
+    bench.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")
+    bench.add_argument("--out", default="bench/bench.json", help="JSON file of the figures")
+    bench.add_argument("--no-liggghts", action="store_true", help="the event-driven engine only")
+    bench.set_defaults(func=_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"pycoupling: {exc.label}: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except EngineError as exc:
+        print(f"pycoupling: run failed: {_one_line(exc)}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,223 @@
+"""Scene + bed -> LIGGGHTS input deck and data file (one pure function).
+
+``build_deck`` fills the templates of ``pycoupling/liggghts/templates/``
+(package data, read through importlib.resources so that an installed copy
+finds them; placeholders ``@{name}``, so that LIGGGHTS' own ``${name}`` stays
+untouched) and returns the texts; nothing is written and nothing is run.  Geometry: scene x (flow,
+periodic) = LIGGGHTS x; scene y (up) = LIGGGHTS z with gravity along -z and a
+shrink-wrapped top ('fm'); the slab normal is LIGGGHTS y, all centres at
+y = 0, held there by ``fix planeforce 0 1 0``, with fixed walls at
++-(0.5 d_max + 0.25 d) that no grain reaches.  Bed grains with ``fixed`` are
+atom type 2 and frozen; mobile grains are type 1.  Numbers are written with
+``repr`` so that the deck is exact and its golden file stable.
+"""
+from __future__ import annotations
+
+import math
+import string
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+
+from ..bed import Bed, bed_surface_height
+from ..scene import Scene, SceneError
+from .units import Contact, Units, calibrate_contact, scene_units
+
+TEMPLATE_DIR = "templates"  # inside the package pycoupling.liggghts
+
+DECK_FILE = "in.liggghts"
+DATA_FILE = "bed.data"
+SERIES_FILE = "flux.txt"
+DUMP_DIR = "dumps"  # LIGGGHTS' own dumps; pycoupling.snapshots converts them
+SNAPSHOT_PATTERN = DUMP_DIR + "/grains.*.txt"
+VTK_PATTERN = DUMP_DIR + "/grains_*.vtk"
+
+#: largest dt / (shortest head-on contact duration) accepted (LIGGGHTS_NOTES:
+#: t_c/7 ran with warnings, t_c/4 lost hundreds of grains).
+MAX_TIMESTEP_RATIO = 1.0 / 8.0
+#: LIGGGHTS' smallest Young's modulus in SI units without 'soft_particles yes'
+#: (src/global_properties.cpp); below it the deck says 'soft_particles yes'.
+SOFT_PARTICLES_PA = 5e6
+#: impact speed, in units of contact_velocity, at which the shortest Hertz
+#: contact is estimated for the time step check (durations ~ v^(-1/5)).
+CHECK_SPEED_FACTOR = 10.0
+
+
+class _Template(string.Template):
+    delimiter = "@"
+
+
+def _template(name: str) -> _Template:
+    path = resources.files("pycoupling.liggghts").joinpath(TEMPLATE_DIR).joinpath(name)
+    return _Template(path.read_text())
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+@dataclass(frozen=True)
+class Deck:
+    """The texts of a run and the numbers they were made from.
+
+    files: name -> text (in.liggghts, bed.data), to be written into the run
+    folder; steps, output_steps, snapshot_steps (0: none), thermo_steps are
+    step counts; dt_s the time step; surface the bed surface y_s in d;
+    meta: everything for summary.json.
+    """
+    files: dict[str, str]
+    steps: int
+    dt_s: float
+    output_steps: int
+    snapshot_steps: int
+    thermo_steps: int
+    surface: float
+    n_atoms: int
+    n_mobile: int
+    units: Units
+    contact: Contact
+    meta: dict = field(default_factory=dict)
+
+
+def check_scene(scene: Scene) -> None:
+    """Scenes the LIGGGHTS engine cannot run, refused with a SceneError."""
+    if scene.is_gas or scene.box.periodic_y:
+        raise SceneError("bed.method = 'random' (a periodic gas) is not allowed with the "
+                         "liggghts engine: it runs beds under gravity only")
+    if scene.box.lid is not None:
+        raise SceneError(f"box.lid = {scene.box.lid!r} is not allowed with the liggghts engine: "
+                         "none (the top is shrink-wrapped)")
+    if scene.fluid.bed_surface != "fixed":
+        raise SceneError(f"fluid.bed_surface = {scene.fluid.bed_surface!r} is not allowed with the "
+                         "liggghts engine: 'fixed' (re-measuring y_s needs a solid-fraction "
+                         "profile inside the drag variable)")
+
+
+def step_counts(scene: Scene, t_contact_s: float, units: Units) -> tuple[float, int, int, int]:
+    """(dt_s, steps, output_steps, snapshot_steps): the largest dt <=
+    timestep_fraction * t_contact that divides the output interval."""
+    target = scene.liggghts.timestep_fraction * t_contact_s
+    out_s = scene.run.output_interval * units.time_s
+    output_steps = max(1, math.ceil(out_s / target - 1e-9))
+    dt = out_s / output_steps
+    steps = int(round(scene.run.duration * units.time_s / dt))
+    steps = max(output_steps, output_steps * round(steps / output_steps))
+    snap = 0
+    if scene.run.snapshot_interval > 0:
+        snap = max(1, int(round(scene.run.snapshot_interval * units.time_s / dt)))
+    return dt, steps, output_steps, snap
+
+
+def shortest_contact_s(scene: Scene, bed: Bed, contact: Contact) -> float:
+    """The shortest head-on contact expected: the smallest mobile pair at
+    CHECK_SPEED_FACTOR times the reference speed (Hertz; Hooke is speed-free)."""
+    d_min = float(np.min(bed.diameter[~bed.fixed])) if bed.n_mobile else 1.0
+    speed = contact.characteristic_velocity_m_s * CHECK_SPEED_FACTOR
+    return contact.duration_s(d_min, False, speed)
+
+
+def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
+               surface: float | None = None) -> Deck:
+    """The deck and data file of `scene` starting from `bed`.
+
+    velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d) (tests);
+    surface: y_s in d, by default bed_surface_height of the bed.
+    Grains are always spheres (m ~ d^3, q = 2/5): compare with event-driven
+    runs of grains.mass_model = 'sphere'.
+    Order: refuse what LIGGGHTS cannot run, convert units, calibrate the
+    contact, count steps, then fill the templates.
+    """
+    check_scene(scene)
+    units = scene_units(scene)
+    contact = calibrate_contact(scene, units)
+    dt, steps, output_steps, snapshot_steps = step_counts(scene, contact.t_contact_s, units)
+    d = units.length_m
+    if surface is None:
+        surface = bed_surface_height(bed.y, bed.diameter, bed.width)
+    L = bed.width
+    d_max = float(np.max(bed.diameter))
+    half_y = 0.5 * d_max + 0.25
+    z_lo = float(np.min(bed.y - 0.5 * bed.diameter)) - 0.25
+    z_hi = float(np.max(bed.y + 0.5 * bed.diameter)) + 2.0
+
+    fl = scene.fluid
+    gravity = ""
+    if scene.box.gravity > 0:
+        gravity = _template("gravity.in").substitute(gravity=_num(scene.box.gravity * units.gravity))
+    drag = ""
+    if fl.profile != "none" and fl.u_star > 0:
+        tau_s = fl.tau * units.time_s
+        if fl.drag_law == "linear":
+            force = f"mass*(v_uf-vx)/{_num(tau_s)}"
+        else:
+            force = f"mass*(v_uf-vx)*abs(v_uf-vx)/{_num(tau_s * units.velocity_m_s)}"
+        drag = _template(f"drag_{fl.profile}.in").substitute(
+            surface=_num(surface * d), d=_num(d), h0=_num(fl.h0), kappa=_num(fl.kappa),
+            delta=_num(fl.delta), u_star=_num(fl.u_star * units.velocity_m_s), drag_force=force)
+    dumps = ""
+    if snapshot_steps:
+        dumps = _template("dump_snapshots.in").substitute(
+            snapshot_steps=snapshot_steps, snapshot_pattern=SNAPSHOT_PATTERN)
+        if scene.liggghts.vtk:
+            dumps += _template("dump_vtk.in").substitute(snapshot_steps=snapshot_steps,
+                                                         vtk_pattern=VTK_PATTERN)
+    contact_block = _template(f"contact_{contact.model}.in").substitute(
+        youngs_modulus=f"{contact.youngs_modulus:.10g}",  # 10 digits: above the ODE solver's noise
+        poisson_ratio=_num(contact.poisson_ratio),
+        restitution=_num(contact.restitution_input), friction=_num(contact.friction),
+        characteristic_velocity=_num(contact.characteristic_velocity_m_s))
+    if contact.youngs_modulus < SOFT_PARTICLES_PA:
+        # LIGGGHTS refuses Y < 5 MPa in SI units unless told: soft grains (a large
+        # liggghts.t_contact, the stability map) are what the scene asked for
+        contact_block = "soft_particles  yes\n" + contact_block
+    thermo_steps = output_steps
+    deck = _template("slab.in").substitute(
+        scene_name=scene.name, d=_num(d), density=_num(units.density),
+        t0=_num(units.time_s), v0=_num(units.velocity_m_s), m0=_num(units.mass_kg),
+        data_file=DATA_FILE, skin=_num(scene.liggghts.skin * d), contact_model=contact.model,
+        contact_block=contact_block.rstrip("\n"), dt=_num(dt), gravity_block=gravity.rstrip("\n"),
+        drag_block=drag.rstrip("\n"),
+        flux_scale=_num(units.mass_kg * L * units.velocity_m_s),
+        energy_scale=_num(units.energy_j), output_steps=output_steps, series_file=SERIES_FILE,
+        dump_block=dumps, thermo_steps=thermo_steps, steps=steps)
+
+    data = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
+    n_mobile = bed.n_mobile
+    meta = {"timestep_s": dt, "steps": steps, "output_steps": output_steps,
+            "snapshot_steps": snapshot_steps, "t_contact_s": contact.t_contact_s,
+            "timestep_over_t_contact": dt / contact.t_contact_s,
+            "youngs_modulus_pa": contact.youngs_modulus, "stiffness": contact.stiffness,
+            "stiffness_units": "N/m^1.5 (Hertz: (4/3) Y* sqrt(R*))" if contact.model == "hertz"
+            else "N/m (Hooke k_n)",
+            "restitution_input": contact.restitution_input, "contact_model": contact.model,
+            "contact_velocity_m_s": contact.characteristic_velocity_m_s,
+            "bed_surface": surface, "si_units": units.as_dict(),
+            "mass_model_used": "sphere (m ~ d^3, q = 2/5) whatever grains.mass_model says",
+            "not_mapped": {"grains.beta0": scene.grains.beta0, "edmd": "all ignored",
+                           "note": "LIGGGHTS has no tangential restitution parameter: "
+                                   "tangential spring with Coulomb limit (tangential history)"}}
+    return Deck({DECK_FILE: deck, DATA_FILE: data}, steps, dt, output_steps, snapshot_steps,
+                thermo_steps, surface, bed.n, n_mobile, units, contact, meta)
+
+
+def _data_file(bed: Bed, units: Units, z_bounds: tuple[float, float], half_y: float,
+               velocities: np.ndarray | None) -> str:
+    """read_data text: atoms 'id type diameter density x y z' in SI."""
+    d = units.length_m
+    lines = ["LIGGGHTS data file written by pycoupling (SI units)", "",
+             f"{bed.n} atoms", "2 atom types", "",
+             f"0.0 {_num(bed.width * d)} xlo xhi",
+             f"{_num(-half_y)} {_num(half_y)} ylo yhi",
+             f"{_num(z_bounds[0])} {_num(z_bounds[1])} zlo zhi", "", "Atoms", ""]
+    for i in range(bed.n):
+        kind = 2 if bed.fixed[i] else 1
+        lines.append(f"{i + 1} {kind} {_num(bed.diameter[i] * d)} {_num(units.density)} "
+                     f"{_num(bed.x[i] * d)} 0.0 {_num(bed.y[i] * d)}")
+    if velocities is not None:
+        v = np.asarray(velocities, float) * units.velocity_m_s
+        lines += ["", "Velocities", ""]
+        for i in range(bed.n):
+            vx, vz = (0.0, 0.0) if bed.fixed[i] else (v[i, 0], v[i, 1])
+            lines.append(f"{i + 1} {_num(vx)} 0.0 {_num(vz)} 0.0 0.0 0.0")
+    return "\n".join(lines) + "\n"

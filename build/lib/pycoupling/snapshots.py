@@ -1,0 +1,115 @@
+"""Grain snapshots as VTK files (through meshio) and a ParaView time series.
+
+One unstructured-grid file per output time, DIR/snapshots/grains_NNNNNN.vtu,
+with the grains as vertex cells and point data: diameter, velocity (3-vector,
+z = 0), spin (omega_z), fixed (0/1), asleep (0/1: a sleeping grain of the
+event-driven engine; always 0 for LIGGGHTS).  Both engines write the same
+frame and units: lengths in d, x along the flow, y up, the grains' centres at
+z = 0; times in t0.
+
+The simulated times are in a small index, DIR/snapshots/times.csv (index, t,
+file), and in DIR/snapshots/grains.pvd, the ParaView collection of the series
+with each file's time (VTU keeps no field data through meshio); both are
+rewritten as each file lands, and the snapshot of index 0 starts a new series.
+In ParaView: open grains.pvd (the time in the toolbar is then t in t0), apply
+the 'Glyph' filter with a sphere glyph, scale array 'diameter', scale factor 1.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import meshio
+import numpy as np
+
+SNAPSHOT_DIR = "snapshots"  # inside a run folder
+TIMES_FILE = "times.csv"
+PVD_FILE = "grains.pvd"
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    t: float
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    omega: np.ndarray
+    diameter: np.ndarray
+    fixed: np.ndarray  # bool
+    asleep: np.ndarray | None = None  # bool; None: the engine has no sleeping grains
+
+
+def write_snapshot(folder: Path, index: int, snap: Snapshot) -> Path:
+    """Write snapshot `index` into `folder` and add it to times.csv and
+    grains.pvd (index 0 starts them afresh)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    n = len(snap.x)
+    points = np.column_stack([snap.x, snap.y, np.zeros(n)])
+    velocity = np.column_stack([snap.vx, snap.vy, np.zeros(n)])
+    mesh = meshio.Mesh(points, [("vertex", np.arange(n).reshape(-1, 1))],
+                       point_data={"diameter": np.asarray(snap.diameter, float),
+                                   "velocity": velocity,
+                                   "spin": np.asarray(snap.omega, float),
+                                   "fixed": np.asarray(snap.fixed, np.int32),
+                                   "asleep": (np.zeros(n, np.int32) if snap.asleep is None
+                                              else np.asarray(snap.asleep, np.int32))})
+    path = folder / f"grains_{index:06d}.vtu"
+    tmp = folder / f".grains_{index:06d}.tmp.vtu"
+    meshio.write(tmp, mesh, binary=True)
+    os.replace(tmp, path)
+    times = [] if index == 0 else read_times(folder)
+    times = [row for row in times if row[0] != index] + [(index, float(snap.t), path.name)]
+    _write_text(folder / TIMES_FILE, "".join(f"{i},{t!r},{name}\n" for i, t, name in times))
+    _write_text(folder / PVD_FILE, pvd_text(times))
+    return path
+
+
+def read_times(folder: Path) -> list[tuple[int, float, str]]:
+    """(index, t, file name) of the snapshots in times.csv, in file order."""
+    path = Path(folder) / TIMES_FILE
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        if line:
+            i, t, name = line.split(",")
+            rows.append((int(i), float(t), name))
+    return rows
+
+
+def pvd_text(times: list[tuple[int, float, str]]) -> str:
+    """A ParaView collection (.pvd) of the files, each at its time in t0."""
+    entries = "".join(f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(name)}/>\n'
+                      for _, t, name in sorted(times, key=lambda row: row[1]))
+    return ('<?xml version="1.0"?>\n'
+            '<!-- grain snapshots: lengths in d, x along the flow, y up; times in t0 -->\n'
+            '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+            "  <Collection>\n" + entries + "  </Collection>\n</VTKFile>\n")
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def read_snapshot(path: Path, t: float = float("nan")) -> Snapshot:
+    mesh = meshio.read(path)
+    pd_ = mesh.point_data
+    return Snapshot(t, mesh.points[:, 0].copy(), mesh.points[:, 1].copy(),
+                    pd_["velocity"][:, 0].copy(), pd_["velocity"][:, 1].copy(),
+                    np.ravel(pd_["spin"]).copy(), np.ravel(pd_["diameter"]).copy(),
+                    np.ravel(pd_["fixed"]).astype(bool),
+                    np.ravel(pd_["asleep"]).astype(bool) if "asleep" in pd_ else None)
+
+
+def read_snapshots(run_dir: Path) -> list[Snapshot]:
+    """All snapshots of a run folder, in time order."""
+    folder = Path(run_dir) / SNAPSHOT_DIR
+    times = {name: t for _, t, name in read_times(folder)}
+    files = sorted(folder.glob("grains_*.vtu"))
+    return [read_snapshot(f, times.get(f.name, float("nan"))) for f in files]

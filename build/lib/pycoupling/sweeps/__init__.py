@@ -1,0 +1,1 @@
+"""Shipped sweep files (TOML), used by name: `pycoupling sweep default`."""
