@@ -28,8 +28,12 @@ TINY = ["--set", "box.width=10", "--set", "bed.n_grains=40", "--set", "run.durat
 def installed(tmp_path_factory):
     """(site folder, bin folder) of this source tree's wheel, installed."""
     tmp = tmp_path_factory.mktemp("install")
+    src = tmp / "src"  # a copy: building writes build/ and *.egg-info beside the sources
+    for name in ("pycoupling", "analysis"):
+        shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO / "pyproject.toml", src / "pyproject.toml")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w",
-                    str(tmp / "dist"), str(REPO)], check=True, capture_output=True, timeout=300)
+                    str(tmp / "dist"), str(src)], check=True, capture_output=True, timeout=300)
     (wheel,) = (tmp / "dist").glob("pycoupling-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for name in ("pycoupling/liggghts/templates/slab.in", "pycoupling/scenes/saltation-log.toml",

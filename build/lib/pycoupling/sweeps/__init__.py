@@ -1,1 +1,0 @@
-"""Shipped sweep files (TOML), used by name: `pycoupling sweep default`."""
