@@ -27,7 +27,8 @@ DEPENDENCIES = ("numpy", "numba", "scipy", "pandas", "meshio")
 
 @functools.lru_cache(maxsize=1)
 def provenance() -> dict:
-    """Versions and commit of this process's code (computed once per process)."""
+    """Versions and commit of this process's code, computed once per process:
+    the code a process runs is the code it imported, whatever is committed later."""
     versions = {}
     for name in DEPENDENCIES:
         try:

@@ -15,6 +15,7 @@ import pytest
 
 from pycoupling import __version__
 from pycoupling.bed import build_bed, read_bed, write_bed
+from pycoupling.provenance import provenance
 from pycoupling.errors import EngineError, InelasticCollapseError, LostGrainsError, \
     StallError, WallClockError
 from pycoupling.results import run_state
@@ -52,6 +53,7 @@ def test_pvd_lists_every_snapshot_at_its_time(tmp_path):
 @pytest.mark.parametrize("engine", ["edmd", pytest.param("liggghts", marks=[
     pytest.mark.liggghts, needs_liggghts])])
 def test_summary_provenance_and_snapshots_in_the_scene_frame(engine, tmp_path):
+    provenance.cache_clear()  # once per process: here, at this test's commit
     scene = load_scene("saltation-log", TINY)
     bed = build_bed(scene)
     write_bed(bed, tmp_path / "bed.csv")
