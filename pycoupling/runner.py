@@ -5,8 +5,8 @@ written, a scene that would need more memory than the machine has or whose
 bed would take too long to deposit (ResourceError), or a given bed file that
 does not fit the scene; make the folder and clear a previous run's results
 from it; build the initial bed (unless given) and write it as bed.csv; run
-the engine; write timeseries.csv, then summary.json last,
-with the provenance (pycoupling.provenance and the engine's version).  A
+the engine; write timeseries.csv, then summary.json last, with the
+provenance (pycoupling.provenance and the engine's version).  A
 summary with status 'ok' therefore means the run is complete.  A failed run
 writes a summary with status 'failed', its reason and its error_type (the
 class name of the EngineError subclass, pycoupling.errors), and raises.
@@ -39,11 +39,15 @@ def _engine(name: str):
     return run
 
 
-def _engine_version(engine: str, out: Path) -> str | None:
+def _provenance(engine: str, out: Path) -> dict:
+    """pycoupling.provenance with the engine's version: LIGGGHTS' as the run
+    printed it, the event-driven engine's that of this package."""
     if engine == "liggghts":
         from .liggghts.engine import engine_version
-        return engine_version(out)
-    return f"edmd {__version__} (this package)"
+        version = engine_version(out)
+    else:
+        version = f"edmd {__version__} (this package)"
+    return {**provenance(), "engine": version}
 
 
 def typed_error(exc: EngineError, engine: str) -> EngineError:
@@ -89,18 +93,18 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
                "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
-               "provenance": provenance(), "started_at": time.time()}
+               "started_at": time.time()}
     start = time.perf_counter()
     try:
         series, extra = run(scene, bed, out, progress)
     except EngineError as exc:
         exc = typed_error(exc, engine)
-        summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}
+        summary["provenance"] = _provenance(engine, out)
         record_failure(out, summary, str(exc), type(exc).__name__,
                        wall_time_s=time.perf_counter() - start)
         raise exc from None
     except Exception as exc:  # an engine bug: record it, then let it surface
-        summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}
+        summary["provenance"] = _provenance(engine, out)
         record_failure(out, summary, f"{type(exc).__name__}: {exc}", type(exc).__name__,
                        traceback.format_exc(), time.perf_counter() - start)
         raise
@@ -108,7 +112,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     summary["finished_at"] = time.time()
     write_timeseries(out, series)
     summary.update(extra)
-    summary["provenance"] = {**provenance(), "engine": _engine_version(engine, out)}
+    summary["provenance"] = _provenance(engine, out)
     if not scene.is_gas:
         summary.update(flux_summary(series))
     summary["status"] = "ok"
