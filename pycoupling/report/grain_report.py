@@ -132,17 +132,17 @@ def grain_section(out: str | Path, table: pd.DataFrame, fig_dir: Path) -> list[s
         ["study", "profile", "u_star", "size_distribution", "engine"])
     lines += ["### Transport modes and waiting times", ""]
     lines.append(md_table(ok, ["label", "t_min", "n_snapshots", "share_rest", "share_creep",
-                                "share_saltation", "saltation_of_moving", "n_waits",
-                                "wait_mean", "wait_median", "hop_mean", "snapshot_interval"],
-                           ["run", "t_min", "snapshots", "rest", "creep", "saltation",
-                            "saltation / moving", "rests", "mean wait", "median wait",
-                            "mean hop", "resolution"]))
+                               "share_saltation", "saltation_of_moving", "n_waits",
+                               "wait_mean", "wait_median", "hop_mean", "snapshot_interval"],
+                          ["run", "t_min", "snapshots", "rest", "creep", "saltation",
+                           "saltation / moving", "rests", "mean wait", "median wait",
+                           "mean hop", "resolution"]))
     lines += ["### Velocities of moving grains", ""]
     lines.append(md_table(ok, ["label", "n_moving_samples", "vx_mean", "vx_std", "vx_skewness",
-                                "vx_kurtosis", "vy_mean", "vy_std", "vy_skewness",
-                                "vy_kurtosis"],
-                           ["run", "samples", "<v_x>", "sd v_x", "skew v_x", "kurt v_x",
-                            "<v_y>", "sd v_y", "skew v_y", "kurt v_y"]))
+                               "vx_kurtosis", "vy_mean", "vy_std", "vy_skewness",
+                               "vy_kurtosis"],
+                          ["run", "samples", "<v_x>", "sd v_x", "skew v_x", "kurt v_x",
+                           "<v_y>", "sd v_y", "skew v_y", "kurt v_y"]))
     seg = ok[ok["segregation_index"].notna()]
     lines += ["### Size segregation", "",
               "Mean centre height <y> above the base of the rough bottom (y = 0) and mean "
@@ -152,10 +152,10 @@ def grain_section(out: str | Path, table: pd.DataFrame, fig_dir: Path) -> list[s
               "(<y>_large + <y>_small): S > 0 large grains on top, 0 mixed; S at t = 0 is the "
               "deposited bed's, S over the window is its mean from t_min.", ""]
     lines.append(md_table(seg, ["label", "mean_y_small", "mean_y_large", "mean_h_small",
-                                 "mean_h_large", "initial_segregation_index",
-                                 "segregation_index"],
-                           ["run", "<y> small", "<y> large", "<h> small", "<h> large",
-                            "S at t = 0", "S over the window"]))
+                                "mean_h_large", "initial_segregation_index",
+                                "segregation_index"],
+                          ["run", "<y> small", "<y> large", "<h> small", "<h> large",
+                           "S at t = 0", "S over the window"]))
     figures = []
     for key, group in ok.groupby("pair_key", sort=False):
         first = group.iloc[0]

@@ -87,12 +87,12 @@ def _accuracy_section(out: Path, frame: pd.DataFrame, fig_dir: Path) -> list[str
     for engine in sorted(table["engine"].unique()):
         lines += ["- " + engine_sentence(table, engine)]
     lines += ["", md_table(table.sort_values(["engine", "wall_time_s"]),
-                            ["engine", "label", "role", "state", "wall_time_s", "Q_s",
-                             "Q_s_err", "saturated", "Q_ref", "rel_error", "rel_error_err",
-                             "agrees", "accurate", "pareto"],
-                            ["engine", "settings", "role", "state", "wall s", "Q_s", "err",
-                             "saturated", "Q_ref", "rel. error", "err", "same answer",
-                             "within 5%", "Pareto"]),
+                           ["engine", "label", "role", "state", "wall_time_s", "Q_s",
+                            "Q_s_err", "saturated", "Q_ref", "rel_error", "rel_error_err",
+                            "agrees", "accurate", "pareto"],
+                           ["engine", "settings", "role", "state", "wall s", "Q_s", "err",
+                            "saturated", "Q_ref", "rel. error", "err", "same answer",
+                            "within 5%", "Pareto"]),
               f"![speed against accuracy]({chart.relative_to(out)})", ""]
     return lines
 

@@ -246,10 +246,10 @@ def write_report(out: str | Path) -> Path:
               "sigma) or when a fitted transient outlasts 3/4 of the run; `extra_time` is "
               "then how much longer it should run (table: `saturation.csv`).", ""]
     lines.append(md_table(sat[sat["state"] == "done"].sort_values(["profile", "engine", "u_star"]),
-                           ["engine", "profile", "u_star", "Q_s", "Q_s_err", "t_sat", "tau_int",
-                            "n_eff", "saturated", "extra_time", "reasons"],
-                           ["engine", "profile", "u*", "Q_s", "err", "t_sat", "tau_int", "n_eff",
-                            "saturated", "extra time", "why not"]))
+                          ["engine", "profile", "u_star", "Q_s", "Q_s_err", "t_sat", "tau_int",
+                           "n_eff", "saturated", "extra_time", "reasons"],
+                          ["engine", "profile", "u*", "Q_s", "err", "t_sat", "tau_int", "n_eff",
+                           "saturated", "extra time", "why not"]))
     lines += ["## Flux laws", "",
               "Weighted least squares on the saturated runs of each engine and profile, "
               f"or, where fewer than {MIN_SATURATED_MOVING} of them move, on all finished "
@@ -285,10 +285,10 @@ def write_report(out: str | Path) -> Path:
               f"They agree at a u* when |Q_edmd - Q_LIGGGHTS| < {AGREEMENT_Z:g} sigma of the "
               "difference. Table: `crosscode.csv`.", ""]
     lines.append(md_table(pairs, ["profile", "u_star", "Q_edmd", "Q_edmd_err", "Q_liggghts",
-                                   "Q_liggghts_err", "ratio", "ratio_err", "agree", "same_bed",
-                                   "both_saturated"],
-                           ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
-                            "err", "agree", "same bed", "both saturated"]))
+                                  "Q_liggghts_err", "ratio", "ratio_err", "agree", "same_bed",
+                                  "both_saturated"],
+                          ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
+                           "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
     lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
