@@ -87,5 +87,7 @@ def test_a_bed_that_would_take_hours_is_refused_at_once(tmp_path):
                           timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
-    assert "bed.n_grains = 10000000" in proc.stderr and "run.wall_time_limit" in proc.stderr
-    assert "would take about" in proc.stderr and not (tmp_path / "run").exists()
+    # about 2.6 days of deposition; a machine with less than 9.4 GiB refuses its memory first
+    assert "bed.n_grains = 10000000" in proc.stderr and not (tmp_path / "run").exists()
+    assert ("would take about" in proc.stderr and "run.wall_time_limit" in proc.stderr) \
+        or "of memory" in proc.stderr
