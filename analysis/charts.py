@@ -1,6 +1,6 @@
 """Charts of a sweep (matplotlib, Agg backend, PNG).  Drawing only: every
-number shown is computed in analysis.report / saturation / fits / replicas /
-dimensionless.
+number shown is computed elsewhere (analysis.saturation, fits, replicas,
+dimensionless; pycoupling.report).
 
 Each function takes plain tables (pandas DataFrames with the columns named
 in its docstring) and writes one PNG atomically (a temporary file renamed
@@ -26,7 +26,8 @@ ENGINE_STYLE = {"edmd": dict(color="tab:blue", marker="o", label="event-driven (
                 "liggghts": dict(color="tab:red", marker="s", label="soft spheres (LIGGGHTS)")}
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Write `fig` as a PNG atomically and close it; returns the path."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
     fig.savefig(tmp, dpi=120, bbox_inches="tight")
@@ -68,7 +69,7 @@ def _fit_label(engine: str, fit) -> str:
 def flux_law_chart(points: pd.DataFrame, fits: dict, path: Path, title: str,
                    forms=("power",), mass_model: str = "sphere") -> Path:
     """The figure of ``flux_law_figure``, written to path (PNG)."""
-    return _save(flux_law_figure(points, fits, title, forms, mass_model), path)
+    return save_figure(flux_law_figure(points, fits, title, forms, mass_model), path)
 
 
 def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power",),
@@ -195,7 +196,7 @@ def timeseries_chart(series: list[tuple[str, pd.DataFrame, float, float, bool]],
     ax.set_ylabel("Q / (m / t0 d)")
     ax.set_title(title + ": dashed, end of the transient; dotted, Q_s")
     ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def cross_code_chart(pairs: pd.DataFrame, path: Path) -> Path:
@@ -215,4 +216,4 @@ def cross_code_chart(pairs: pd.DataFrame, path: Path) -> Path:
         ax.set_title(f"cross-code ratio, {profile}")
     if not profiles:
         axes[0][0].text(0.5, 0.5, "no cross-code pairs", ha="center", va="center")
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -33,7 +33,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import string
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +43,7 @@ import pandas as pd
 
 from analysis.impacts import contact_velocities, impact_chart, restitution_coefficients
 from .bed import Bed
-from .errors import EngineError
+from .errors import EngineError, InputError
 from .results import write_atomic, write_json
 from .scene import Scene
 
@@ -81,7 +80,7 @@ COLUMNS = ["engine", "target", "speed", "tan_psi", "psi_deg", "g_n", "g_t", "g_n
            "contact_ended", "normal_rotation", "spin_after", "q"]
 
 
-class ImpactInputError(ValueError):
+class ImpactInputError(InputError):
     """An impact parameter (engine, speed, angle, option) is not allowed."""
 
 
@@ -200,10 +199,6 @@ def edmd_impacts(scene: Scene, impacts: list[Impact]) -> pd.DataFrame:
 
 
 # -- LIGGGHTS ----------------------------------------------------------------------------
-class _Template(string.Template):
-    delimiter = "@"
-
-
 def _num(x: float) -> str:
     return repr(float(x))
 
@@ -251,7 +246,7 @@ def build_impact_deck(scene: Scene, impacts: list[Impact]) -> ImpactDeck:
     pure: nothing is written or run.  The contact block is the bed runs'
     (liggghts_inputs/contact_MODEL.in with the calibration of
     pycoupling.liggghts.units); dt = timestep_fraction * t_contact as there."""
-    from .liggghts.deck import SOFT_PARTICLES_PA, TEMPLATES
+    from .liggghts.deck import SOFT_PARTICLES_PA, template
     from .liggghts.units import calibrate_contact, scene_units
 
     units = scene_units(scene)
@@ -301,7 +296,7 @@ def build_impact_deck(scene: Scene, impacts: list[Impact]) -> ImpactDeck:
         lines.append(f"{atom_id} {_num(vs[0])} 0.0 {_num(vs[1])} 0.0 0.0 0.0")
     data = "\n".join(lines) + "\n"
 
-    block = _Template((TEMPLATES / f"contact_{contact.model}.in").read_text()).substitute(
+    block = template(f"contact_{contact.model}.in").substitute(
         youngs_modulus=f"{contact.youngs_modulus:.10g}", poisson_ratio=_num(contact.poisson_ratio),
         restitution=_num(contact.restitution_input), friction=_num(contact.friction),
         characteristic_velocity=_num(contact.characteristic_velocity_m_s))
@@ -309,7 +304,7 @@ def build_impact_deck(scene: Scene, impacts: list[Impact]) -> ImpactDeck:
         block = "soft_particles  yes\n" + block
     elif contact.youngs_modulus > HARD_PARTICLES_PA:
         block = "hard_particles  yes\n" + block
-    deck = _Template((TEMPLATES / "impact.in").read_text()).substitute(
+    deck = template("impact.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density), t0=_num(units.time_s),
         v0=_num(units.velocity_m_s), n_impacts=len(impacts), spacing=f"{spacing:g}",
         contact_step=CONTACT_STEP, data_file="impacts.data", skin=_num(scene.liggghts.skin * d),

@@ -1,8 +1,9 @@
 """Scene + bed -> LIGGGHTS input deck and data file (one pure function).
 
-``build_deck`` fills the templates of ``liggghts_inputs/`` (placeholders
-``@{name}``, so that LIGGGHTS' own ``${name}`` stays untouched) and returns
-the texts; nothing is written and nothing is run.  Geometry: scene x (flow,
+``build_deck`` fills the deck templates of the top-level ``liggghts_inputs/``
+(``pycoupling/liggghts/templates`` links there; package data, read through
+importlib.resources so that an installed copy finds them; placeholders ``@{name}``, so that LIGGGHTS' own ``${name}`` stays
+untouched) and returns the texts; nothing is written and nothing is run.  Geometry: scene x (flow,
 periodic) = LIGGGHTS x; scene y (up) = LIGGGHTS z with gravity along -z and a
 shrink-wrapped top ('fm'); the slab normal is LIGGGHTS y, all centres at
 y = 0, held there by ``fix planeforce 0 1 0``, with fixed walls at
@@ -15,7 +16,7 @@ from __future__ import annotations
 import math
 import string
 from dataclasses import dataclass, field
-from pathlib import Path
+from importlib import resources
 
 import numpy as np
 
@@ -23,14 +24,14 @@ from ..bed import Bed, bed_surface_height
 from ..scene import Scene, SceneError
 from .units import Contact, Units, calibrate_contact, scene_units
 
-TEMPLATES = Path(__file__).resolve().parents[2] / "liggghts_inputs"
+TEMPLATE_DIR = "templates"  # inside the package pycoupling.liggghts
 
 DECK_FILE = "in.liggghts"
 DATA_FILE = "bed.data"
 SERIES_FILE = "flux.txt"
-SNAPSHOT_DIR = "dumps"
-SNAPSHOT_PATTERN = SNAPSHOT_DIR + "/grains.*.txt"
-VTK_PATTERN = SNAPSHOT_DIR + "/grains_*.vtk"
+DUMP_DIR = "dumps"  # LIGGGHTS' own dumps; pycoupling.snapshots converts them
+SNAPSHOT_PATTERN = DUMP_DIR + "/grains.*.txt"
+VTK_PATTERN = DUMP_DIR + "/grains_*.vtk"
 
 #: largest dt / (shortest head-on contact duration) accepted (LIGGGHTS_NOTES:
 #: t_c/7 ran with warnings, t_c/4 lost hundreds of grains).
@@ -47,8 +48,10 @@ class _Template(string.Template):
     delimiter = "@"
 
 
-def _template(name: str) -> _Template:
-    return _Template((TEMPLATES / name).read_text())
+def template(name: str) -> _Template:
+    """A deck template of liggghts_inputs/ by file name (placeholders @{name})."""
+    path = resources.files("pycoupling.liggghts").joinpath(TEMPLATE_DIR).joinpath(name)
+    return _Template(path.read_text())
 
 
 def _num(x: float) -> str:
@@ -142,7 +145,7 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
     fl = scene.fluid
     gravity = ""
     if scene.box.gravity > 0:
-        gravity = _template("gravity.in").substitute(gravity=_num(scene.box.gravity * units.gravity))
+        gravity = template("gravity.in").substitute(gravity=_num(scene.box.gravity * units.gravity))
     drag = ""
     if fl.profile != "none" and fl.u_star > 0:
         tau_s = fl.tau * units.time_s
@@ -150,17 +153,17 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             force = f"mass*(v_uf-vx)/{_num(tau_s)}"
         else:
             force = f"mass*(v_uf-vx)*abs(v_uf-vx)/{_num(tau_s * units.velocity_m_s)}"
-        drag = _template(f"drag_{fl.profile}.in").substitute(
+        drag = template(f"drag_{fl.profile}.in").substitute(
             surface=_num(surface * d), d=_num(d), h0=_num(fl.h0), kappa=_num(fl.kappa),
             delta=_num(fl.delta), u_star=_num(fl.u_star * units.velocity_m_s), drag_force=force)
     dumps = ""
     if snapshot_steps:
-        dumps = _template("dump_snapshots.in").substitute(
+        dumps = template("dump_snapshots.in").substitute(
             snapshot_steps=snapshot_steps, snapshot_pattern=SNAPSHOT_PATTERN)
         if scene.liggghts.vtk:
-            dumps += _template("dump_vtk.in").substitute(snapshot_steps=snapshot_steps,
+            dumps += template("dump_vtk.in").substitute(snapshot_steps=snapshot_steps,
                                                          vtk_pattern=VTK_PATTERN)
-    contact_block = _template(f"contact_{contact.model}.in").substitute(
+    contact_block = template(f"contact_{contact.model}.in").substitute(
         youngs_modulus=f"{contact.youngs_modulus:.10g}",  # 10 digits: above the ODE solver's noise
         poisson_ratio=_num(contact.poisson_ratio),
         restitution=_num(contact.restitution_input), friction=_num(contact.friction),
@@ -170,7 +173,7 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
         # liggghts.t_contact, the stability map) are what the scene asked for
         contact_block = "soft_particles  yes\n" + contact_block
     thermo_steps = output_steps
-    deck = _template("slab.in").substitute(
+    deck = template("slab.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density),
         t0=_num(units.time_s), v0=_num(units.velocity_m_s), m0=_num(units.mass_kg),
         data_file=DATA_FILE, skin=_num(scene.liggghts.skin * d), contact_model=contact.model,
