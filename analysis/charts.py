@@ -140,9 +140,10 @@ def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power"
     ax.xaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
     ax.xaxis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
     if len(positive):
-        lo = (positive["Q_s"] - positive["Q_s_err"].fillna(0)).where(lambda v: v > 0,
-                                                                     positive["Q_s"])
-        hi = positive["Q_s"] + positive["Q_s_err"].fillna(0)
+        # an unknown error bar (a single replica: infinite) does not set the limits
+        err = positive["Q_s_err"].where(np.isfinite(positive["Q_s_err"]), 0.0).fillna(0)
+        lo = (positive["Q_s"] - err).where(lambda v: v > 0, positive["Q_s"])
+        hi = positive["Q_s"] + err
         y0, y1 = float(lo.min()) / 1.5, float(hi.max()) * 1.5
         u_all = points["u_star"].to_numpy(float)
         u_all = u_all[u_all > 0]

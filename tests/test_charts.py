@@ -107,3 +107,14 @@ def test_reason_category():
     assert reason_category("not saturated (2 of 3); 1 usable, 2 needed") == "not saturated"
     assert reason_category("bed exhausted: only 1.2 grain layers") == "bed exhausted"
     assert reason_category("") == "excluded"
+
+
+def test_flux_law_chart_with_an_infinite_error_bar(tmp_path):
+    """A point whose error bar is unknown (one replica: infinite) is drawn and
+    does not stretch the log panel's limits to infinity."""
+    points = pd.DataFrame({"engine": ["edmd"] * 3, "u_star": [0.4, 0.5, 0.6],
+                           "Q_s": [0.1, 0.3, 0.6], "Q_s_err": [0.01, np.inf, 0.05],
+                           "excluded": ["", "", ""]})
+    fig = flux_law_figure(points, {}, "test")
+    lo, hi = fig.axes[1].get_ylim()
+    assert np.isfinite(lo) and np.isfinite(hi) and hi < 10
