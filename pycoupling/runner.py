@@ -19,8 +19,7 @@ from pathlib import Path
 
 from . import __version__
 from .bed import build_bed, check_bed, check_deposition_time, read_bed, write_bed
-from .errors import EngineError, InelasticCollapseError, LostGrainsError, StallError, \
-    WallClockError
+from .errors import EngineError
 from .provenance import provenance
 from .results import (BED_FILE, flux_summary, make_folder, record_failure, start_run,
                       write_summary, write_timeseries)
@@ -48,25 +47,6 @@ def _provenance(engine: str, out: Path) -> dict:
     else:
         version = f"edmd {__version__} (this package)"
     return {**provenance(), "engine": version}
-
-
-def typed_error(exc: EngineError, engine: str) -> EngineError:
-    """The event-driven engine raises a plain EngineError for grains fallen
-    through the bottom and for the wall-clock limit, and InelasticCollapseError
-    for a stalled clock (pycoupling/edmd/engine.py as of this module's
-    writing); this gives those failures their own types, from the openings of
-    its messages, so that summary.json records them.  Every other error is
-    returned as it is.  To be removed once edmd raises LostGrainsError,
-    WallClockError and StallError itself."""
-    if engine != "edmd":
-        return exc
-    kinds = {EngineError: ((" grains fell through the bottom", LostGrainsError),
-                           ("wall-clock limit", WallClockError)),
-             InelasticCollapseError: (("the clock stalled", StallError),)}
-    for opening, kind in kinds.get(type(exc), ()):
-        if opening in exc.reason[:60]:
-            return kind(exc.reason, exc.run_dir, exc.first_error_line)
-    return exc
 
 
 def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False,
@@ -98,7 +78,6 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     try:
         series, extra = run(scene, bed, out, progress)
     except EngineError as exc:
-        exc = typed_error(exc, engine)
         summary["provenance"] = _provenance(engine, out)
         record_failure(out, summary, str(exc), type(exc).__name__,
                        wall_time_s=time.perf_counter() - start)

@@ -384,8 +384,9 @@ class Scene:
         else:
             _check(not self.box.periodic_y, "box.periodic_y", self.box.periodic_y,
                    "false unless bed.method = 'random'")
-        _check(self.width > self.grains.largest_diameter * 2, "box.width", self.width,
-               f"greater than twice the largest grain ({2 * self.grains.largest_diameter:g} d)")
+        # the event-driven cell list needs three cells of a diameter and a contact gap
+        _check(self.width >= self.grains.largest_diameter * 4, "box.width", self.width,
+               f"at least four times the largest grain ({4 * self.grains.largest_diameter:g} d)")
         if self.box.lid is not None:
             _check(self.box.lid > 2 * self.grains.largest_diameter, "box.lid", self.box.lid,
                    "above two grain diameters")

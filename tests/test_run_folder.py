@@ -16,10 +16,9 @@ import pytest
 from pycoupling import __version__
 from pycoupling.bed import build_bed, read_bed, write_bed
 from pycoupling.provenance import provenance
-from pycoupling.errors import EngineError, InelasticCollapseError, LostGrainsError, \
-    StallError, WallClockError
+from pycoupling.errors import WallClockError
 from pycoupling.results import run_state
-from pycoupling.runner import run_scene, typed_error
+from pycoupling.runner import run_scene
 from pycoupling.scene import load_scene
 from pycoupling.snapshots import PVD_FILE, Snapshot, read_snapshots, write_snapshot
 
@@ -107,18 +106,3 @@ def test_a_failed_run_records_its_error_type_and_provenance(tmp_path):
     assert summary["provenance"]["pycoupling"] == __version__
 
 
-def test_untyped_errors_of_the_event_driven_engine_get_their_types():
-    """edmd's messages today (pycoupling/edmd/engine.py): retyped once, by the runner."""
-    lost = typed_error(EngineError("3 grains fell through the bottom by t = 2 t0", "d"), "edmd")
-    assert type(lost) is LostGrainsError and lost.run_dir == "d"
-    wall = typed_error(EngineError("wall-clock limit run.wall_time_limit = 1 s reached"), "edmd")
-    assert type(wall) is WallClockError
-    stall = typed_error(InelasticCollapseError("the clock stalled at t = 1 t0: ..."), "edmd")
-    assert type(stall) is StallError and isinstance(stall, InelasticCollapseError)
-    other = EngineError("something else")
-    assert typed_error(other, "edmd") is other
-    collapse = InelasticCollapseError("inelastic collapse at t = 1 t0")
-    assert typed_error(collapse, "edmd") is collapse
-    # a LIGGGHTS error is typed where it is detected; nothing is guessed from its text
-    lig = EngineError("wall-clock limit of 1 s reached")
-    assert typed_error(lig, "liggghts") is lig

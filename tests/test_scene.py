@@ -31,7 +31,7 @@ def test_overrides_and_hash():
     ("grains.restitution=-0.1", "grains.restitution", "[0, 1]"),
     ("grains.width=-0.1", "grains.width", "[0, 0.5)"),
     ("bottom.diameter=-1", "bottom.diameter", "> 0"),
-    ("box.width=1.5", "box.width", "greater than twice"),
+    ("box.width=1.5", "box.width", "at least four times"),
     ("fluid.profile=cubic", "fluid.profile", "one of"),
     ("fluid.tau=0", "fluid.tau", "> 0"),
     ("edmd.dt_drag=5", "edmd.dt_drag", "[1e-6, 1]"),

@@ -797,6 +797,30 @@ def drag_and_sleep(st, now, dt, apply_drag):
 
 
 @numba.njit(cache=True)
+def advance_to(st, now, t_stop, dt_drag, k_drag, apply_drag, max_events):
+    """From `now` to t_stop: events in time order, with the drag update and
+    the sleep test at every drag time k dt_drag (k from k_drag on) up to and
+    including t_stop.  Returns (events processed, the time reached, the next
+    k_drag); it stops early after max_events or on an error (cnt[C_STATUS])."""
+    n = 0
+    while True:
+        t_next = t_stop
+        at_drag = False
+        if dt_drag > 0.0 and k_drag * dt_drag <= t_stop:
+            t_next = k_drag * dt_drag
+            at_drag = True
+        n += run_until(st, t_next, max_events - n)
+        if n >= max_events or st.cnt[C_STATUS] != ST_OK:
+            return n, now, k_drag
+        now = t_next
+        if at_drag:
+            drag_and_sleep(st, now, dt_drag, apply_drag)
+            k_drag += 1
+        if now >= t_stop and not (dt_drag > 0.0 and k_drag * dt_drag <= t_stop):
+            return n, now, k_drag
+
+
+@numba.njit(cache=True)
 def find_overlaps(st, tol, now):
     """Number of pairs overlapping by more than tol at time `now`, and the worst."""
     count = 0

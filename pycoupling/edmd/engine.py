@@ -22,7 +22,8 @@ import numpy as np
 import pandas as pd
 
 from ..bed import Bed, bed_surface_height
-from ..errors import EngineError, InelasticCollapseError, OverlapError
+from ..errors import (EngineError, InelasticCollapseError, LostGrainsError, OverlapError,
+                      RefusedError, StallError, WallClockError)
 from ..fluid import drag_law_code
 from ..scene import Scene
 from ..snapshots import Snapshot, write_snapshot
@@ -84,7 +85,7 @@ class Simulation:
         cell = (2.0 * float(a.max()) + c.CONTACT_GAP) * (1.0 + 1e-9)
         ncx = int(L // cell)
         if ncx < 3:
-            raise EngineError(f"box.width = {L} is too narrow for the cell list: "
+            raise RefusedError(f"box.width = {L} is too narrow for the cell list: "
                               f"at least 3 cells of {cell:.3g} d (the largest diameter) are needed")
         periodic = scene.box.periodic_y
         H = scene.height
@@ -92,7 +93,7 @@ class Simulation:
             ymin = 0.0
             ncy = int(H // cell)
             if ncy < 3:
-                raise EngineError(f"box height {H} is too small: at least 3 cells of {cell:.3g} d")
+                raise RefusedError(f"box height {H} is too small: at least 3 cells of {cell:.3g} d")
             csy = H / ncy
             y = np.mod(y, H)
         else:
@@ -130,6 +131,7 @@ class Simulation:
         self.arr = SimpleNamespace(**arrays)
         self.st = c.State(*[arrays[f] if f in arrays else params[f] for f in c.FIELDS])
         self.time = 0.0
+        self.k_drag = 1  # the next drag update is at k_drag * edmd.dt_drag
         heap_build(self.arr.ev_t, self.arr.heap, self.arr.hpos)
         c.start(self.st)
         if e.sleep and at_rest and scene.box.gravity > 0:
@@ -146,6 +148,20 @@ class Simulation:
             self.time = t_stop
         return n
 
+    def advance(self, t_stop: float, max_events: int = 2 ** 62) -> int:
+        """Process events, drag updates (every edmd.dt_drag, with the sleep
+        test) up to time t_stop, or max_events events; raise on collapse or
+        overlap.  Returns the number of events processed."""
+        e = self.scene.edmd
+        drag_on = self.scene.fluid.profile != "none"
+        dt = e.dt_drag if (drag_on or e.sleep) else 0.0
+        n, self.time, self.k_drag = c.advance_to(self.st, self.time, t_stop, dt, self.k_drag,
+                                                 drag_on, max_events)
+        status = self.arr.cnt[c.C_STATUS]
+        if status != c.ST_OK:
+            self._raise(status)
+        return n
+
     def drag_and_sleep(self, dt: float, apply_drag: bool) -> None:
         c.drag_and_sleep(self.st, self.time, dt, apply_drag)
 
@@ -159,7 +175,7 @@ class Simulation:
                 f"after a previous collision; switch on the TC model (edmd.tc > "
                 f"collapse_interval, e.g. 1e-4)")
         if status == c.ST_STALL:
-            raise InelasticCollapseError(
+            raise StallError(
                 f"the clock stalled at t = {t:.6g} t0: grain {i} had {c.STALL_COLLISIONS} "
                 f"collisions in a row, each within edmd.collapse_interval = "
                 f"{self.scene.edmd.collapse_interval:g} t0 of the last (last partner {j}); "
@@ -208,7 +224,7 @@ class Simulation:
             low = float(self.arr.y[~self.mobile].min()) - 2.0
             lost = np.nonzero(self.mobile & (y < low))[0]
             if len(lost):
-                raise EngineError(f"{len(lost)} grains fell through the bottom by t = "
+                raise LostGrainsError(f"{len(lost)} grains fell through the bottom by t = "
                                   f"{self.time:.6g} t0 (grain {lost[0]} at y = {y[lost[0]]:.3g})")
 
     def remeasure_bed_surface(self) -> None:
@@ -251,14 +267,12 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
     """Run a scene from its bed; returns the time series and summary fields."""
     from tqdm import tqdm
 
-    run_, e = scene.run, scene.edmd
+    run_ = scene.run
     sim = Simulation(scene, bed)
     sim.check()
-    drag_on = scene.fluid.profile != "none"
-    every_dt = drag_on or e.sleep
     duration = run_.duration
     rows = [sim.measure() | {"wall_s": 0.0}]
-    k_drag, k_out, k_snap = 1, 1, 0
+    k_out, k_snap = 1, 0
     snap_on = run_.snapshot_interval > 0
     if snap_on:
         write_snapshot(out / "snapshots", 0, sim.snapshot())
@@ -266,26 +280,25 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
     start = time.perf_counter()
     bar = tqdm(total=duration, unit="t0", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} t0 [{elapsed}<{remaining}]")
+
+    def wall_clock_check(why: str = "") -> None:
+        if time.perf_counter() - start > run_.wall_time_limit:
+            raise WallClockError(f"wall-clock limit run.wall_time_limit = "
+                                 f"{run_.wall_time_limit:g} s reached at t = {sim.time:.4g} t0"
+                                 + why, out)
+
     while sim.time < duration:
         times = [duration, k_out * run_.output_interval]
-        if every_dt:
-            times.append(k_drag * e.dt_drag)
         if snap_on:
             times.append(k_snap * run_.snapshot_interval)
         t_next = min(times)
         try:
             # in chunks of events, so that the wall-clock limit holds even when the
             # simulated clock crawls
-            while sim.run_until(t_next, max_events=EVENT_CHUNK) == EVENT_CHUNK:
-                if time.perf_counter() - start > run_.wall_time_limit:
-                    raise EngineError(f"wall-clock limit run.wall_time_limit = "
-                                      f"{run_.wall_time_limit:g} s reached at t = "
-                                      f"{sim.time:.4g} t0 (simulated time crawls)", out)
+            while sim.advance(t_next, max_events=EVENT_CHUNK) == EVENT_CHUNK:
+                wall_clock_check(" (simulated time crawls)")
         except EngineError as exc:
             raise type(exc)(exc.reason, out) from None
-        if every_dt and t_next == k_drag * e.dt_drag:
-            sim.drag_and_sleep(e.dt_drag, drag_on)
-            k_drag += 1
         if snap_on and t_next == k_snap * run_.snapshot_interval:
             write_snapshot(out / "snapshots", k_snap, sim.snapshot())
             k_snap += 1
@@ -300,9 +313,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
                 sim.remeasure_bed_surface()
             rows.append(sim.measure() | {"wall_s": time.perf_counter() - start})
             bar.update(sim.time - bar.n)
-            if time.perf_counter() - start > run_.wall_time_limit:
-                raise EngineError(f"wall-clock limit run.wall_time_limit = "
-                                  f"{run_.wall_time_limit:g} s reached at t = {sim.time:.4g} t0", out)
+            wall_clock_check()
     bar.close()
     wall = time.perf_counter() - start
     frame = pd.DataFrame(rows).drop_duplicates("t", keep="last")
