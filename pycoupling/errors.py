@@ -35,6 +35,12 @@ class InputError(ValueError):
     label = "bad input"
 
 
+class StateError(InputError):
+    """A saved engine state (to continue a run from) that is missing, corrupted
+    or another scene's; the message names the file and what is wrong."""
+    label = "bad state"
+
+
 class PathError(InputError):
     """A path that cannot be used: missing, a file where a folder is needed, not
     writable."""

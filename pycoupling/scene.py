@@ -428,6 +428,15 @@ class Scene:
     def digest(self, length: int = 12) -> str:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:length]
 
+    def continuation_digest(self, length: int = 12) -> str:
+        """The digest of everything a continued run must share with the run it
+        continues: the whole scene but run.duration and run.wall_time_limit."""
+        data = self.to_dict()
+        data["run"] = {k: v for k, v in data["run"].items()
+                       if k not in ("duration", "wall_time_limit")}
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:length]
+
     def replace(self, **dotted: Any) -> "Scene":
         """A copy with dotted keys replaced, e.g. replace(**{"fluid.u_star": 0.3})."""
         data = self.to_dict()

@@ -55,3 +55,35 @@ def test_wall_clock_limit_stops_the_run_and_records_why(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "failed" and "wall-clock limit" in s["reason"] and str(out) in s["reason"]
     assert not (out / "timeseries.csv").exists()
+
+
+def test_a_continued_run_is_one_long_run_event_for_event(tmp_path):
+    """edmd saves its whole state at the end of a run; continuing from it goes on
+    exactly as one run of the combined length would (the same time series to
+    the last bit, the same event counts), and a wrong or broken state file is
+    refused with the file named."""
+    from pycoupling.bed import build_bed
+    from pycoupling.edmd.engine import Simulation, run
+    from pycoupling.errors import StateError
+    from pycoupling.scene import load_scene
+    sets = ["box.width=20", "bed.n_grains=80", "fluid.u_star=0.5", "run.output_interval=0.25",
+            "edmd.elastic_speed=0.005"]
+    long_scene = load_scene("saltation-log", sets + ["run.duration=4"])
+    half = load_scene("saltation-log", sets + ["run.duration=2"])
+    bed = build_bed(long_scene)
+    one, one_extra = run(long_scene, bed, tmp_path / "one")
+    quarter = load_scene("saltation-log", sets + ["run.duration=1"])
+    first, _ = run(half, bed, tmp_path / "a", state=tmp_path / "state.npz")
+    second, _ = run(quarter, bed, tmp_path / "b", resume=tmp_path / "state.npz",
+                    state=tmp_path / "state.npz")  # another duration: the same run goes on
+    third, second_extra = run(quarter, bed, tmp_path / "c", resume=tmp_path / "state.npz")
+    both = pd.concat([first, second, third], ignore_index=True)
+    cols = [c for c in one.columns if c != "wall_s"]
+    pd.testing.assert_frame_equal(both[cols], one[cols], check_exact=True)
+    assert second_extra["events"] == one_extra["events"]
+    other = load_scene("saltation-log", sets + ["run.duration=2", "fluid.u_star=0.6"])
+    with pytest.raises(StateError, match="another scene"):
+        Simulation.load(other, tmp_path / "state.npz")
+    (tmp_path / "broken.npz").write_bytes(b"not a state")
+    with pytest.raises(StateError, match="broken.npz"):
+        Simulation.load(half, tmp_path / "broken.npz")

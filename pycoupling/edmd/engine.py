@@ -13,7 +13,9 @@ if asked.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -23,7 +25,7 @@ import pandas as pd
 
 from ..bed import Bed, bed_surface_height
 from ..errors import (EngineError, InelasticCollapseError, LostGrainsError, OverlapError,
-                      RefusedError, StallError, WallClockError)
+                      RefusedError, StallError, StateError, WallClockError)
 from ..fluid import drag_law_code
 from ..scene import Scene
 from ..snapshots import Snapshot, write_snapshot
@@ -127,15 +129,60 @@ class Simulation:
                       work=np.zeros(2 * n, np.int64), head=np.full(ncx * ncy, -1, np.int64),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
                       log=np.zeros((max(log_events, 1), 4)), fl=np.array([float(y_surface)]))
-        # the numba structure and Python share these arrays
-        self.arr = SimpleNamespace(**arrays)
-        self.st = c.State(*[arrays[f] if f in arrays else params[f] for f in c.FIELDS])
-        self.time = 0.0
-        self.k_drag = 1  # the next drag update is at k_drag * edmd.dt_drag
+        self._assemble(arrays, params, time=0.0, k_drag=1)
         heap_build(self.arr.ev_t, self.arr.heap, self.arr.hpos)
         c.start(self.st)
         if e.sleep and at_rest and scene.box.gravity > 0:
             c.initial_sleep(self.st)
+
+    def _assemble(self, arrays: dict, params: dict, time: float, k_drag: int) -> None:
+        # the numba structure and Python share these arrays
+        self.arr = SimpleNamespace(**arrays)
+        self.params = params
+        self.st = c.State(*[arrays[f] if f in arrays else params[f] for f in c.FIELDS])
+        self.time = time
+        self.k_drag = k_drag  # the next drag update is at k_drag * edmd.dt_drag
+
+    # -- the state on disk --------------------------------------------------------
+    def save(self, path: Path) -> None:
+        """The whole state (grains, queue, cells, counters, clock) in one .npz
+        file, written atomically: ``load`` continues from it exactly, event
+        for event."""
+        meta = {"scene_digest": self.scene.continuation_digest(), "time": self.time, "k_drag": self.k_drag,
+                "width": self.width, "y_surface": self.y_surface, "params": self.params}
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            np.savez(f, meta=np.array(json.dumps(meta)), mobile=self.mobile, **vars(self.arr))
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, scene: Scene, path: Path) -> "Simulation":
+        """A simulation continued from ``save``'s file; the scene must be the one
+        saved, but for run.duration and run.wall_time_limit
+        (``Scene.continuation_digest``), else StateError names the file and what
+        is wrong."""
+        path = Path(path)
+        try:
+            with np.load(path) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {k: data[k].copy() for k in data.files if k not in ("meta", "mobile")}
+                mobile = data["mobile"].copy()
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+            raise StateError(f"{path}: not a readable edmd state ({type(exc).__name__}: {exc})")
+        missing = [f for f in c.FIELDS if f not in arrays and f not in meta.get("params", {})]
+        if missing:
+            raise StateError(f"{path}: the edmd state lacks {', '.join(missing[:5])}")
+        if meta.get("scene_digest") != scene.continuation_digest():
+            raise StateError(f"{path}: saved by another scene (digest {meta.get('scene_digest')}, "
+                             f"this one {scene.continuation_digest()})")
+        sim = cls.__new__(cls)
+        sim.scene = scene
+        sim.mobile = mobile
+        sim.width = meta["width"]
+        sim.y_surface = meta["y_surface"]
+        sim._assemble(arrays, meta["params"], time=meta["time"], k_drag=meta["k_drag"])
+        return sim
 
     # -- advancing ------------------------------------------------------------
     def run_until(self, t_stop: float, max_events: int = 2 ** 62) -> int:
@@ -263,22 +310,36 @@ def _maxwell(mass, mobile, kT, seed):
     return v[:, 0].copy(), v[:, 1].copy()
 
 
-def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.DataFrame, dict]:
-    """Run a scene from its bed; returns the time series and summary fields."""
+def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path | None = None,
+        state: Path | None = None) -> tuple[pd.DataFrame, dict]:
+    """Run a scene from its bed for run.duration; returns the time series and
+    summary fields.  resume: continue instead from the state saved in that file
+    (``Simulation.save``), from its time t1 to t1 + run.duration, event for event
+    as one longer run would go; the series then holds the rows after t1 only
+    (wall_s from 0 at t1).  state: save the final state there."""
     from tqdm import tqdm
 
     run_ = scene.run
-    sim = Simulation(scene, bed)
-    sim.check()
-    duration = run_.duration
-    rows = [sim.measure() | {"wall_s": 0.0}]
-    k_out, k_snap = 1, 0
+    if resume is not None:
+        sim = Simulation.load(scene, resume)
+        rows = []
+    else:
+        sim = Simulation(scene, bed)
+        sim.check()
+        rows = [sim.measure() | {"wall_s": 0.0}]
+    t_start = sim.time
+    events_start = sim.events
+    duration = t_start + run_.duration
+    # output and snapshot times are multiples of their intervals from t = 0
+    k_out = int(math.floor(t_start / run_.output_interval + 0.5)) + 1
     snap_on = run_.snapshot_interval > 0
+    k_snap = 0
     if snap_on:
-        write_snapshot(out / "snapshots", 0, sim.snapshot())
-        k_snap = 1
+        k_snap = int(math.floor(t_start / run_.snapshot_interval + 0.5)) + 1
+        if resume is None:
+            write_snapshot(out / "snapshots", 0, sim.snapshot())
     start = time.perf_counter()
-    bar = tqdm(total=duration, unit="t0", disable=not progress, leave=False,
+    bar = tqdm(total=run_.duration, unit="t0", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} t0 [{elapsed}<{remaining}]")
 
     def wall_clock_check(why: str = "") -> None:
@@ -312,17 +373,21 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False) -> tuple[pd.D
             if scene.fluid.bed_surface == "measured" and not scene.is_gas:
                 sim.remeasure_bed_surface()
             rows.append(sim.measure() | {"wall_s": time.perf_counter() - start})
-            bar.update(sim.time - bar.n)
+            bar.update(sim.time - t_start - bar.n)
             wall_clock_check()
     bar.close()
     wall = time.perf_counter() - start
+    if state is not None:
+        sim.save(state)
     frame = pd.DataFrame(rows).drop_duplicates("t", keep="last")
     collisions = (frame["pair_collisions"] + frame["static_collisions"]).to_numpy()
-    frame.insert(4, "collisions", np.diff(collisions, prepend=0))
-    events = sim.events
-    n_coll = events["pair"] + events["fixed"]
-    extra = {"sim_time": sim.time, "events": events, "events_per_second": n_coll / wall,
-             "all_events_per_second": sum(events.values()) / wall,
+    frame.insert(4, "collisions",
+                 np.diff(collisions, prepend=events_start["pair"] + events_start["fixed"]))
+    events = sim.events  # since t = 0; the rates are this call's
+    done = {k: events[k] - events_start[k] for k in events}
+    extra = {"sim_time": sim.time, "events": events,
+             "events_per_second": (done["pair"] + done["fixed"]) / wall,
+             "all_events_per_second": sum(done.values()) / wall,
              "engine_wall_time_s": wall, "bed_surface_height": sim.y_surface}
     if scene.is_gas:
         extra.update(_gas_summary(scene, sim, frame))
