@@ -36,8 +36,9 @@ with d tangent to them (d.n_k = 0) and not moving into the others
     lambda_j = n_j.e_y reaches 0 at j's equator;
   - two (j and k): it rolls on the circle where the spheres of contact of j
     and k meet, downhill, until it touches a third grain or lambda_j or
-    lambda_k reaches 0 (it then leaves that grain; two spheres alone never hold
-    a grain: at the lowest point of their circle both normals point down);
+    lambda_k reaches 0 (it then leaves that grain).  Two spheres alone never
+    hold a grain: at the lowest point of their circle, both normals lean
+    downwards across the line j-k, so balancing gravity would take a pull;
   - three with e_y = sum lambda_k n_k, lambda_k >= 0: held (the vertical
     through its centre passes through the triangle of its three contacts).
 Every path is a circular arc; its first contact with another sphere is the
@@ -102,13 +103,17 @@ def bottom_layer(width: float, depth: float, diameter: float, roughness: float,
 
 
 def deposit_spheres(fixed_x, fixed_y, fixed_z, fixed_diameter, diameters, drop_x, drop_z,
-                    azimuth, width: float, depth: float):
+                    azimuth, width: float, depth: float, traced: int = -1):
     """Sequential deposition (module docstring) of spheres of the given
     diameters, in that order, each dropped at (drop_x, drop_z), onto fixed
     spheres; azimuth (radians from x towards z) is the way a grain rolls off
     when it lands exactly on top of a sphere.
 
-    Returns the deposited grains' (x, y, z), x in [0, width), z in [0, depth).
+    Returns the deposited grains' (x, y, z), x in [0, width), z in [0, depth),
+    and, if traced >= 0, the path of deposited grain `traced`: one row per
+    step, columns PATH_COLUMNS (a fall, an arc on one or two carriers, the
+    final hold on three; the carriers' indices count the fixed spheres first,
+    with the centres of the images touched, in the grain's unwrapped frame).
     Raises DepositionError if a grain falls past every fixed sphere.
     """
     f = [np.ascontiguousarray(v, dtype=float) for v in (fixed_x, fixed_y, fixed_z, fixed_diameter)]
@@ -119,10 +124,12 @@ def deposit_spheres(fixed_x, fixed_y, fixed_z, fixed_diameter, diameters, drop_x
                           ("drop_x", m[1], width), ("drop_z", m[2], depth)):
         if np.any((v < 0.0) | (v >= span)):
             raise ValueError(f"{name} must lie in [0, {span:g}) (the periodic box)")
-    x, y, z, failed, why, _ = _deposit(f[0], f[1], f[2], 0.5 * f[3], 0.5 * m[0], m[1], m[2],
-                                       m[3], float(width), float(depth))
+    x, y, z, failed, why, _, path = _deposit(f[0], f[1], f[2], 0.5 * f[3], 0.5 * m[0], m[1],
+                                             m[2], m[3], float(width), float(depth), traced)
     if failed >= 0:
         raise DepositionError(int(failed), FAILURES[int(why)])
+    if traced >= 0:
+        return x, y, z, path[path[:, 0] >= 0]
     return x, y, z
 
 
@@ -169,6 +176,7 @@ def overlaps(x, y, z, diameter, width: float, depth: float,
     # y is not periodic: a box taller than twice the extent keeps images apart
     y0 = y - y.min()
     tall = 2.0 * (float(y0.max()) + 4.0 * float(a.max())) + 1.0
+    # the second mod maps np.mod's round-off result `width` (for x = -1e-17) to 0
     pts = np.column_stack([np.mod(x, width) % width, y0, np.mod(z, depth) % depth])
     tree = cKDTree(pts, boxsize=[width, tall, depth])
     pairs = tree.query_pairs(2.0 * float(a.max()), output_type="ndarray")
@@ -189,6 +197,9 @@ def overlaps(x, y, z, diameter, width: float, depth: float,
 # -- the deposition kernel ----------------------------------------------------
 # Contacts of the moving grain are kept as (index, image centre): the same grain
 # can touch through two periodic images in a thin box.
+PATH_COLUMNS = ("kind",  # 0 fall, 1 arc on one carrier, 2 arc on two, 3 held by three
+                "x0", "y0", "z0", "x1", "y1", "z1",  # start and end of the step
+                "c1", "c1x", "c1y", "c1z", "c2", "c2x", "c2y", "c2z", "c3", "c3x", "c3y", "c3z")
 CAP = 8           # contacts held at once (three carry; more only by round-off)
 EPS_KKT = 1e-12   # sign tolerance of forces and of d.n (round-off of unit vectors)
 ANGLE_TOL = 1e-9  # an inactive contact re-touched within this arc is the one left
@@ -244,8 +255,14 @@ def _fall(x, y, z, a, px, py, pz, pr, head, nxt, ncx, ncz, cwx, cwz, L, D, reach
 def _carrying(qx, qy, qz, cx, cy, cz, ncon, forbid):
     """The carrying contacts (module docstring) of a grain at q among its
     ncon contacts: (count, k1, k2, k3) with count 3 when held, 0 when it
-    falls, -1 if round-off leaves no consistent set.  A forbidden contact
-    (one whose force just reached zero) may not carry."""
+    falls, -1 if round-off leaves no consistent set.
+
+    Sets are tried from three down to none; the first that meets the
+    conditions (to EPS_KKT) is the motion, which is unique.  One or two
+    carriers need forces above EPS_KKT: a zero force carries nothing and the
+    smaller set moves the same (two level spheres meeting the grain at their
+    equators would otherwise hand it back and forth without moving it).  A
+    forbidden contact (one whose force just reached zero) may not carry."""
     nxs = np.empty(ncon)
     nys = np.empty(ncon)
     nzs = np.empty(ncon)
@@ -386,11 +403,29 @@ def _first_touch(Cx, Cy, Cz, rho, ux, uy, uz, vx, vy, vz, phi0, phi_end, a,
 
 
 @numba.njit(cache=True)
-def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
+def _record(path, row, kind, x0, y0, z0, x1, y1, z1, cidx, cx, cy, cz, k1, k2, k3):
+    """One step of the traced grain: PATH_COLUMNS."""
+    if row >= len(path):
+        return
+    path[row, 0] = kind
+    path[row, 1], path[row, 2], path[row, 3] = x0, y0, z0
+    path[row, 4], path[row, 5], path[row, 6] = x1, y1, z1
+    path[row, 7:] = -1.0
+    col = 7
+    for k in (k1, k2, k3):
+        if k >= 0:
+            path[row, col] = cidx[k]
+            path[row, col + 1], path[row, col + 2], path[row, col + 3] = cx[k], cy[k], cz[k]
+        col += 4
+
+
+@numba.njit(cache=True)
+def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D, traced):
     """Sequential deposition (module docstring).  Returns the mobile grains'
     (x, y, z); -1 or the index of the grain that failed, and why (a code of
-    FAILURES); and counts (steps, round-off fallbacks, falls, most steps for
-    one grain)."""
+    FAILURES); counts (steps, round-off fallbacks, falls, most steps for one
+    grain); and the path of grain `traced` (rows of PATH_COLUMNS, unused rows
+    of kind -1; none if traced < 0)."""
     nb = len(bx)
     n = len(radii)
     total = nb + n
@@ -424,6 +459,8 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
     forbid = np.zeros(CAP, np.bool_)
     # steps, round-off fallbacks, falls, most steps for one grain
     stats = np.zeros(4, np.int64)
+    path = -np.ones((MAX_STEPS if traced >= 0 else 0, 19))
+    row = 0
     for i in range(n):
         a = radii[i]
         reach = a + amax  # largest contact distance of this grain
@@ -436,6 +473,8 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
             for k in range(ncon):
                 forbid[k] = False
             if count == 3:
+                if i == traced:
+                    _record(path, row, 3, qx, qy, qz, qx, qy, qz, cidx, cx, cy, cz, k1, k2, k3)
                 held = True
                 break
             if count < 0:
@@ -453,7 +492,13 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
                 m, mx, mz, yc = _fall(qx, qy, qz, a, px, py, pz, pr, head, nxt, ncx, ncz,
                                       cwx, cwz, L, D, reach, cidx, cx, cz, ncon)
                 if m < 0:
-                    return ox, oy, oz, i, FELL_THROUGH, stats
+                    return ox, oy, oz, i, FELL_THROUGH, stats, path
+                if ncon == CAP:
+                    return ox, oy, oz, i, TOO_MANY_CONTACTS, stats, path
+                if i == traced:
+                    cidx[ncon], cx[ncon], cy[ncon], cz[ncon] = m, mx, py[m], mz  # for the record
+                    _record(path, row, 0, qx, qy, qz, qx, yc, qz, cidx, cx, cy, cz, ncon, -1, -1)
+                    row += 1
                 qy = yc
                 # contacts left behind separate; keep those still touching
                 keep = 0
@@ -528,6 +573,11 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
                                               cwx, cwz, L, D, reach + rho, cidx, cx, cy, cz,
                                               ncon, k1, k2)
             cp, sp = math.cos(phi), math.sin(phi)
+            if i == traced:
+                _record(path, row, count, qx, qy, qz, Cx + rho * (cp * ux + sp * vx),
+                        Cy + rho * (cp * uy + sp * vy), Cz + rho * (cp * uz + sp * vz),
+                        cidx, cx, cy, cz, k1, k2, -1)
+                row += 1
             qx = Cx + rho * (cp * ux + sp * vx)
             qy = Cy + rho * (cp * uy + sp * vy)
             qz = Cz + rho * (cp * uz + sp * vz)
@@ -548,13 +598,13 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
                         known = True
                 if not known:
                     if ncon == CAP:
-                        return ox, oy, oz, i, TOO_MANY_CONTACTS, stats
+                        return ox, oy, oz, i, TOO_MANY_CONTACTS, stats, path
                     cidx[ncon], cx[ncon], cy[ncon], cz[ncon] = m, mx, my, mz
                     forbid[ncon] = False
                     ncon += 1
         stats[3] = max(stats[3], _step + 1)
         if not held:
-            return ox, oy, oz, i, NO_REST, stats
+            return ox, oy, oz, i, NO_REST, stats, path
         qx = _wrap(qx, L)
         qz = _wrap(qz, D)
         ox[i], oy[i], oz[i] = qx, qy, qz
@@ -563,4 +613,4 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D):
         c = min(int(qx / cwx), ncx - 1) * ncz + min(int(qz / cwz), ncz - 1)
         nxt[p] = head[c]
         head[c] = p
-    return ox, oy, oz, -1, 0, stats
+    return ox, oy, oz, -1, 0, stats, path

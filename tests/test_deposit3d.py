@@ -245,3 +245,144 @@ def test_overlaps_agrees_with_all_pairs_on_a_random_gas():
                 brute.add((i, j))
     found = {(i, j) for i, j, _ in overlaps(x, y, z, d, L, D)}
     assert found == brute and len(brute) > 100
+
+
+def test_bulk_solid_fraction_of_equal_spheres_is_the_sequential_deposition_value():
+    """Equal spheres deposited this way pack at a solid fraction of about 0.58
+    (Visscher and Bolsterli, Nature 239, 504, 1972, and the later uses of
+    their rule), well below random close packing (0.64): the bulk of our bed,
+    3 to 13 d above the bottom (clear of the bottom's layering and of the
+    rough top near 28 d), must give it.  The tolerance 0.01 is the spread of
+    the values reported for this rule, not our scatter (1e-3 between seeds)."""
+    L = 20.0
+    x, y, z, d, fixed = deposit_bed(np.ones(12000), L, L, 1.0, 0.5, np.random.default_rng(0))
+    a, yc = 0.5 * d[~fixed], y[~fixed]
+
+    def volume_below(h):  # exact volume of each sphere below height h (spherical caps)
+        t = np.clip(h - (yc - a), 0.0, 2.0 * a)
+        return float(np.sum(math.pi * t * t * (3.0 * a - t) / 3.0))
+
+    phi = (volume_below(13.0) - volume_below(3.0)) / (L * L * 10.0)
+    assert phi == pytest.approx(0.58, abs=0.01)
+
+
+# -- the path of a grain, step by step ---------------------------------------
+
+def _all_images(x, y, z, width, depth):
+    """Centres of every grain at the nine image shifts: (index, centres)."""
+    idx, pts = [], []
+    for sx in (-1, 0, 1):
+        for sz in (-1, 0, 1):
+            idx.append(np.arange(len(x)))
+            pts.append(np.column_stack([x + sx * width, y, z + sz * depth]))
+    return np.concatenate(idx), np.concatenate(pts)
+
+
+def _forces(p, centres):
+    """Normal forces of carriers at p that make the motion tangent to them:
+    gravity -e_y plus sum lambda_k n_k orthogonal to every n_k."""
+    n = (p - centres) / np.linalg.norm(p - centres, axis=1)[:, None]
+    return np.linalg.solve(n @ n.T, n[:, 1])
+
+
+def _slerp(c, p0, p1, t):
+    """Points of the shorter circular arc about c from p0 to p1 (|p0-c| = |p1-c|)."""
+    s0, s1 = p0 - c, p1 - c
+    r = np.linalg.norm(s0)
+    om = math.acos(np.clip(s0 @ s1 / (r * np.linalg.norm(s1)), -1.0, 1.0))
+    if om < 1e-12:
+        return np.tile(p0, (len(t), 1))
+    w0 = np.sin((1 - t) * om) / math.sin(om)
+    w1 = np.sin(t * om) / math.sin(om)
+    return c + w0[:, None] * s0 + w1[:, None] * s1
+
+
+def _check_path(path, x, y, z, a_all, a, width, depth):
+    """Every step of one grain's path obeys the rule of the module docstring:
+    falls are vertical; arcs keep their carriers touching, go downhill, pass
+    through no grain, keep the carriers' forces non-negative and end where a
+    new grain is touched or a force reaches zero; the end is held by three.
+    x, y, z, a_all: the grains placed before it (fixed ones first)."""
+    idx, pts = _all_images(x, y, z, width, depth)
+    R_all = a + a_all[idx]
+
+    def gaps(p, exclude=()):
+        g = np.linalg.norm(pts - p, axis=1) - R_all
+        for c in exclude:
+            g[np.all(np.isclose(pts, c, rtol=0, atol=1e-12), axis=1)] = np.inf
+        return g
+
+    assert path[-1, 0] == 3, "the path ends held by three"
+    for k, row in enumerate(path):
+        kind = int(row[0])
+        p0, p1 = row[1:4], row[4:7]
+        slots = [c for c in range(3) if row[7 + 4 * c] >= 0]
+        carriers = [row[8 + 4 * c: 11 + 4 * c] for c in slots]
+        if k > 0:
+            np.testing.assert_array_equal(p0, path[k - 1, 4:7])  # steps join up
+            assert p1[1] <= p0[1] + 1e-12, "a step never goes up"
+        for c, centre in zip(slots, carriers):  # carriers touch at both ends (a fall: its end)
+            R = a + a_all[int(row[7 + 4 * c])]
+            assert abs(np.linalg.norm(p1 - centre) - R) < TOL
+            if kind != 0:
+                assert abs(np.linalg.norm(p0 - centre) - R) < TOL
+        if kind == 0:
+            assert p0[0] == p1[0] and p0[2] == p1[2]
+            top = p0[1] if math.isfinite(p0[1]) else p1[1] + 10.0
+            # closest approach of every grain to the vertical segment from top to p1
+            h2 = (pts[:, 0] - p1[0]) ** 2 + (pts[:, 2] - p1[2]) ** 2
+            dy = np.clip(pts[:, 1], p1[1], top) - pts[:, 1]
+            assert np.min(np.sqrt(h2 + dy * dy) - R_all) >= -TOL, "a fall passes through a grain"
+            continue
+        if kind == 3:
+            lam, residual = nnls(((p1 - np.array(carriers)).T / np.linalg.norm(
+                p1 - np.array(carriers), axis=1)), np.array([0.0, 1.0, 0.0]))
+            assert residual <= TOL
+            continue
+        C = np.array(carriers)
+        if kind == 1:
+            centre = C[0]
+            # in the vertical plane through the carrier: horizontal offsets parallel
+            h0, h1 = (p0 - centre)[[0, 2]], (p1 - centre)[[0, 2]]
+            assert abs(h0[0] * h1[1] - h0[1] * h1[0]) < TOL
+        else:
+            e = (C[1] - C[0]) / np.linalg.norm(C[1] - C[0])
+            centre = C[0] + ((p0 - C[0]) @ e) * e  # the circle's centre on the line
+            assert abs((p1 - C[0]) @ e - (p0 - C[0]) @ e) < TOL
+        t = np.linspace(0.0, 1.0, 41)
+        arc = _slerp(centre, p0, p1, t)
+        assert np.all(np.diff(arc[:, 1]) <= 1e-12), "an arc goes downhill all the way"
+        for q in arc[1:]:
+            assert gaps(q, exclude=C).min() >= -TOL, "an arc passes through a grain"
+            assert np.all(_forces(q, C) >= -TOL), "a carrier would have to pull"
+        touched = gaps(p1, exclude=C).min() <= TOL
+        released = np.min(np.abs(_forces(p1, C))) <= TOL
+        assert touched or released, "an arc stops only at a new contact or a zero force"
+
+
+@pytest.mark.parametrize("width,depth,bottom_diameter,traced", [
+    (6.0, 6.0, 1.0, list(range(0, 400, 7))),
+    (6.0, 1.5, 0.75, list(range(0, 150, 5))),   # a thin span: images carry
+])
+def test_every_step_of_the_path_obeys_the_rule(width, depth, bottom_diameter, traced):
+    """Grains traced one by one through a deposit on the default bottom: each
+    step, checked against an independent statement of the rule."""
+    rng = np.random.default_rng(11)
+    n = max(traced) + 1
+    d = rng.uniform(0.9, 1.1, n)
+    bx, by, bz, bd = bottom_layer(width, depth, bottom_diameter, 0.3, 0.9, rng)
+    drop = (rng.uniform(0, width, n), rng.uniform(0, depth, n), rng.uniform(0, 2 * math.pi, n))
+    x, y, z = deposit_spheres(bx, by, bz, bd, d, *drop, width, depth)
+    kinds = set()
+    for i in traced:
+        *_, path = deposit_spheres(bx, by, bz, bd, d[:i + 1], drop[0][:i + 1], drop[1][:i + 1],
+                                   drop[2][:i + 1], width, depth, traced=i)
+        # the path ends where the grain was placed (the path is in the grain's unwrapped frame)
+        end = path[-1, 4:7]
+        np.testing.assert_allclose([end[0] % width, end[1], end[2] % depth], [x[i], y[i], z[i]],
+                                   rtol=0, atol=1e-12)
+        _check_path(path, np.concatenate([bx, x[:i]]), np.concatenate([by, y[:i]]),
+                    np.concatenate([bz, z[:i]]), 0.5 * np.concatenate([bd, d[:i]]),
+                    0.5 * d[i], width, depth)
+        kinds |= set(path[:, 0].astype(int).tolist())
+    assert kinds == {0, 1, 2, 3}  # falls, arcs on one and on two carriers, holds
