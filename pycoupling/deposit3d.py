@@ -446,9 +446,9 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D, traced):
     head = -np.ones(ncx * ncz, np.int64)
     nxt = -np.ones(total, np.int64)
     for m in range(nb):
-        c = min(int(px[m] / cwx), ncx - 1) * ncz + min(int(pz[m] / cwz), ncz - 1)
-        nxt[m] = head[c]
-        head[c] = m
+        cell = min(int(px[m] / cwx), ncx - 1) * ncz + min(int(pz[m] / cwz), ncz - 1)
+        nxt[m] = head[cell]
+        head[cell] = m
     ox = np.empty(n)
     oy = np.empty(n)
     oz = np.empty(n)
@@ -610,7 +610,7 @@ def _deposit(bx, by, bz, br, radii, drop_x, drop_z, azimuth, L, D, traced):
         ox[i], oy[i], oz[i] = qx, qy, qz
         p = nb + i
         px[p], py[p], pz[p], pr[p] = qx, qy, qz, a
-        c = min(int(qx / cwx), ncx - 1) * ncz + min(int(qz / cwz), ncz - 1)
-        nxt[p] = head[c]
-        head[c] = p
+        cell = min(int(qx / cwx), ncx - 1) * ncz + min(int(qz / cwz), ncz - 1)
+        nxt[p] = head[cell]
+        head[cell] = p
     return ox, oy, oz, -1, 0, stats, path
