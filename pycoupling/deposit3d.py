@@ -94,7 +94,8 @@ def bottom_layer(width: float, depth: float, diameter: float, roughness: float,
             f"bottom.roughness = {roughness}: with lattice spacings {sx:.4g} x {sz:.4g} d a "
             f"grain of diameter {smallest_diameter:g} d could pass the bottom layer "
             f"(needs sqrt((s_x^2 + s_z^2)/4 + roughness^2) = {reach:.4g} < "
-            f"(bottom.diameter + smallest diameter)/2 = {0.5 * (diameter + smallest_diameter):.4g})")
+            f"(bottom.diameter + smallest diameter)/2 = "
+            f"{0.5 * (diameter + smallest_diameter):.4g})")
     ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")
     x = (ix.ravel() + 0.5) * sx
     z = (iz.ravel() + 0.5) * sz
