@@ -34,7 +34,8 @@ LAYERS = [
     ("analysis", ("analysis",)),
     ("base", ("pycoupling", "pycoupling.errors", "pycoupling.scene")),
     ("physics", ("pycoupling.fluid", "pycoupling.bed", "pycoupling.snapshots",
-                 "pycoupling.provenance", "pycoupling.matching", "pycoupling.matches")),
+                 "pycoupling.provenance", "pycoupling.matching", "pycoupling.matches",
+                 "pycoupling.deposit3d")),
     ("engines", ("pycoupling.edmd", "pycoupling.liggghts")),
     ("run folder", ("pycoupling.results",)),
     ("runner", ("pycoupling.runner",)),
@@ -42,7 +43,7 @@ LAYERS = [
                "pycoupling.sweep")),
     ("report", ("pycoupling.report",)),
     ("tools", ("pycoupling.cli", "pycoupling.__main__", "pycoupling.bench",
-               "pycoupling.liggghts.bench", "pycoupling.impacts")),
+               "pycoupling.liggghts.bench", "pycoupling.impacts", "pycoupling.bench3d")),
 ]
 PURE_ESTIMATORS = ("analysis.stats",)
 
