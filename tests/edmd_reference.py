@@ -30,14 +30,15 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
     fluid, dt_drag: a scene's Fluid and the interval of its drag updates
     (pycoupling.fluid.relax_velocity at the grain's height above y_s).
     sleep: None, or (sleep_velocity, sleep_margin): grains at rest in a bed
-    fall asleep at t = 0 as the engine puts them (in index order, repeatedly).
+    fall asleep at t = 0 as the engine puts them (in index order, repeatedly);
+    a hit wakes a sleeping grain when it would give it, as a free grain, the
+    speed or rim speed sleep_velocity.
     """
     x, y, vx, vy, w = (np.array(v, float) for v in (x, y, vx, vy, w))
     fixed = np.asarray(fixed, bool)
     n = len(x)
     inv_m = np.where(fixed, 0.0, 1.0 / mass)
     asleep = np.zeros(n, bool)
-    barrier = np.zeros(n)
     t_last = np.full(n, -1e300)
     if sleep is not None:
         v_sleep, margin = sleep
@@ -93,14 +94,10 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
     def supports_static():
         return fixed | asleep
 
-    def fall_asleep(i, b):
+    def fall_asleep(i):
         asleep[i] = True
         vx[i] = vy[i] = w[i] = 0.0
         inv_m[i] = 0.0
-        barrier[i] = max(b, 0.5 * v_sleep ** 2)
-
-    def touching(k, m):
-        return math.hypot(_wrap(x[k] - x[m], L), y[k] - y[m]) < a[k] + a[m] + CONTACT_GAP
 
     def wake(j):
         woken = {j}
@@ -116,11 +113,6 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
         for k in woken:
             inv_m[k] = 1.0 / mass[k]
             vx[k] = vy[k] = w[k] = 0.0
-        # the sleeping grains that touched a woken one keep their hold: a new barrier
-        sup = supports_static()
-        for m in range(n):
-            if asleep[m] and any(touching(k, m) for k in woken):
-                barrier[m] = max(pocket(m, sup), 0.5 * v_sleep ** 2)
 
     def sleep_test():
         mob = [i for i in range(n) if not static(i)]
@@ -136,7 +128,7 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
         sup = supports_static()
         sup[list(slow)] = True
         for i in sorted(slow):
-            fall_asleep(i, pocket(i, sup))
+            fall_asleep(i)
         sup = supports_static()
         trapped = []
         for i in mob:
@@ -145,9 +137,9 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
             e = 0.5 * (vx[i] ** 2 + vy[i] ** 2) + 0.5 * q * (a[i] * w[i]) ** 2
             b = pocket(i, sup)
             if b > 0 and e < margin * b:
-                trapped.append((i, b))
-        for i, b in trapped:
-            fall_asleep(i, b)
+                trapped.append(i)
+        for i in trapped:
+            fall_asleep(i)
 
     if sleep is not None and g > 0:
         changed = True
@@ -155,9 +147,8 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
             changed = False
             for i in range(n):
                 if not static(i):
-                    b = pocket(i, supports_static())
-                    if b >= 0:
-                        fall_asleep(i, b)
+                    if pocket(i, supports_static()) >= 0:
+                        fall_asleep(i)
                         changed = True
     while len(events) < n_events:
         best, bi, bj = math.inf, -1, -1
@@ -229,7 +220,7 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
         if sleep is not None and asleep[j]:
             out = collide(vx[i], vy[i], w[i], a[i], inv_m[i], 0.0, 0.0, 0.0, a[j],
                           1.0 / mass[j], nx, ny, q, rr, mm, bb)
-            if 0.5 * (out[3] ** 2 + out[4] ** 2) + 0.5 * q * (a[j] * out[5]) ** 2 >= barrier[j]:
+            if out[3] ** 2 + out[4] ** 2 >= v_sleep ** 2 or (a[j] * out[5]) ** 2 >= v_sleep ** 2:
                 wake(j)
         out = collide(vx[i], vy[i], w[i], a[i], inv_m[i], vx[j], vy[j], w[j], a[j],
                       0.0 if static(j) else inv_m[j], nx, ny, q, rr, mm, bb)

@@ -1,5 +1,5 @@
 """Sleeping grains of the event-driven engine, on small exact cases: when a
-grain is held and what barrier it gets, when a hit wakes it, and the cascade
+grain is held and what its barrier is, when a hit wakes it, and the cascade
 through the grains it held (pycoupling.edmd.core, module docstring)."""
 import math
 
@@ -35,7 +35,7 @@ def _pocket(theta, extra=()):
 
 
 @pytest.mark.parametrize("theta_deg", [20.0, 35.0, 50.0])
-def test_a_grain_in_a_pocket_sleeps_with_the_barrier_of_its_supports(theta_deg):
+def test_a_grain_in_a_pocket_sleeps_and_its_barrier_is_the_climb_over_a_support(theta_deg):
     """Under gravity alone the barrier over either support is the height the
     grain must climb to its top: sigma g (1 - cos theta) per unit mass."""
     theta = math.radians(theta_deg)
@@ -43,7 +43,7 @@ def test_a_grain_in_a_pocket_sleeps_with_the_barrier_of_its_supports(theta_deg):
     assert sim.asleep[2]
     # the bed's opened contacts (engine.BED_LIFT) raise the grain by 1e-3 cos(theta)
     expected = 1.0 * (1.0 - math.cos(theta)) - 1e-3 * math.cos(theta)
-    assert sim.arr.barrier[2] == pytest.approx(expected, rel=1e-6)
+    assert c.pocket(sim.st, 2, 0.0, False) == pytest.approx(expected, rel=1e-6)
 
 
 @pytest.mark.parametrize("offset_deg", [-2.0, 2.0])
@@ -66,23 +66,21 @@ def _hit_from_above(speed_factor):
     """A sleeping grain in a 30-degree pocket, hit head-on from straight above
     by an equal grain that falls onto it.  As a free grain, a head-on hit of
     smooth equal disks would give it (1 + r)/2 of the impact speed; the drop
-    height is set so that this carries speed_factor times its barrier.
-    Returns the simulation and the time of the hit."""
+    height is set so that this is speed_factor times sleep_velocity.  Returns
+    the simulation and the time of the hit."""
     theta = math.radians(30.0)
     scene = _pocket_scene("grains.friction=0")
     r = scene.grains.restitution
-    barrier = 1.0 - math.cos(theta)  # sigma g (1 - cos theta), the grains touching exactly
-    v_hit = math.sqrt(2.0 * speed_factor * barrier) * 2.0 / (1.0 + r)
+    v_hit = speed_factor * scene.edmd.sleep_velocity * 2.0 / (1.0 + r)
     drop = 0.5 * v_hit ** 2
     bed = _pocket(theta, extra=[(5.0, math.cos(theta) + 1.0 + drop, False)])
     sim = Simulation(scene, bed, log_events=10, velocities=(np.zeros(4), np.zeros(4)))
-    c.fall_asleep(sim.st, 2, 0.0, c.pocket(sim.st, 2, 0.0, False))
-    assert sim.arr.barrier[2] == pytest.approx(barrier, rel=1e-12)
+    c.fall_asleep(sim.st, 2, 0.0)
     return sim, v_hit  # g = 1: the hit comes at t = v_hit
 
 
-@pytest.mark.parametrize("factor, wakes", [(0.9, False), (1.1, True)])
-def test_a_hit_wakes_a_grain_when_it_would_give_it_its_barrier(factor, wakes):
+@pytest.mark.parametrize("factor, wakes", [(0.95, False), (1.05, True)])
+def test_a_hit_wakes_a_grain_when_it_would_give_it_the_sleep_velocity(factor, wakes):
     sim, t_hit = _hit_from_above(factor)
     assert sim.asleep[2] and not sim.asleep[3]
     sim.run_until(t_hit * (1 + 1e-9))

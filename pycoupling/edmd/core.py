@@ -4,7 +4,7 @@ event processing, the drag's velocity updates, sleeping grains.
 All state lives in one ``State`` (a NamedTuple of arrays, built by
 pycoupling.edmd.engine.Simulation), with the scene's numbers in its
 ``Params``.  Per grain: position, velocity and spin at the grain's own time
-``t``, radius, mass, the TC bookkeeping, the sleep barrier, the cell links;
+``t``, radius, mass, the TC bookkeeping, the cell links;
 per grain too its one queued event (``ev_*``, in the heap of
 pycoupling.edmd.queue).  An event names a partner and the partner's
 ``count`` when it was predicted: a different count now means the event is
@@ -25,15 +25,16 @@ drag it would feel at rest, ``load_at``) lies in the cone of the contact
 normals of its supports: static grains (or grains falling asleep with it)
 within CONTACT_GAP.  Its *barrier* is the energy per unit mass it needs to
 climb out of that pocket over either of the two supports that bracket the
-load (``pocket``).  At a drag update an awake grain falls asleep when it is
-held and either slow (speed and rim speed below sleep_velocity: slow grains
-holding each other fall asleep together) or trapped (kinetic energy below
-sleep_margin times its barrier; a grain caged by its static neighbours, which
-leave it no free direction, has an infinite barrier).  A sleeping grain is an infinite mass and
-feels no drag.  It wakes when a hit would give it, as a free grain, at least
-its barrier (never less than sleep_velocity^2 / 2), or when a neighbour that
-held it wakes (``wake``: a cascade through the grains that lose their hold;
-those in contact that keep it get their barrier anew).
+load (``pocket``); a grain caged by its static neighbours, which leave it no
+free direction, has an infinite barrier.  At a drag update an awake grain
+falls asleep when it is held and either slow (speed and rim speed below
+sleep_velocity: slow grains holding each other fall asleep together) or
+trapped (kinetic energy below sleep_margin times its barrier).  A sleeping
+grain is an infinite mass and feels no drag.  It wakes when a hit would give
+it, as a free grain, a speed or rim speed of sleep_velocity (so that every
+hit that matters is one between free grains, as without sleeping), or when a
+neighbour that held it wakes (``wake``: a cascade through the grains that
+lose their hold).
 """
 from __future__ import annotations
 
@@ -77,7 +78,6 @@ GRAIN_FLOATS = (
     "t",                   # the grain's own time
     "a", "m", "inv_m",     # radius, mass, inverse mass (0 for a static grain)
     "t_last",              # time of its last collision (TC model)
-    "barrier",             # energy per unit mass that wakes it (asleep)
     "energy",              # scratch: kinetic energy per unit mass (sleep test)
     "ev_t",                # time of its queued event
 )
@@ -470,7 +470,7 @@ def awake_remove(st, i):
 
 
 @numba.njit(cache=True)
-def fall_asleep(st, i, now, barrier):
+def fall_asleep(st, i, now):
     """Grain i (mobile) becomes static where it is at `now`; mobile neighbours
     learn of it."""
     advance(st, i, now)
@@ -480,7 +480,6 @@ def fall_asleep(st, i, now, barrier):
     st.w[i] = 0.0
     st.inv_m[i] = 0.0
     st.short[i] = 0
-    st.barrier[i] = max(barrier, 0.5 * st.v_sleep * st.v_sleep)
     st.count[i] += 1
     st.cnt[C_SLEEP] += 1
     awake_remove(st, i)
@@ -497,14 +496,10 @@ def touching(st, m, k):
 @numba.njit(cache=True)
 def wake(st, j, now):
     """Wake the sleeping grain j at `now` (it becomes mobile, at rest), and
-    with it every sleeping grain that its supports stop holding; then the
-    sleeping grains that touched a woken one and keep their hold get their
-    barrier anew (perhaps no longer caged)."""
+    with it every sleeping grain that its supports stop holding."""
     stack = st.stack
-    woken = st.work
     stack[0] = j
     ns = 1
-    nw = 0
     st.asleep[j] = WAKING
     while ns > 0:
         ns -= 1
@@ -519,8 +514,6 @@ def wake(st, j, now):
         st.cnt[C_WAKE] += 1
         awake_add(st, k)
         predict(st, k, now)
-        woken[nw] = k
-        nw += 1
         for n in range(9):
             c = neighbour_cell(st, st.cx[k], st.cy[k], n)
             if c < 0:
@@ -532,18 +525,6 @@ def wake(st, j, now):
                     st.asleep[m] = WAKING
                     stack[ns] = m
                     ns += 1
-                m = st.nxt[m]
-    for q in range(nw):
-        k = woken[q]
-        for n in range(9):
-            c = neighbour_cell(st, st.cx[k], st.cy[k], n)
-            if c < 0:
-                continue
-            m = st.head[c]
-            while m >= 0:
-                if st.asleep[m] == ASLEEP and touching(st, m, k):
-                    st.barrier[m] = max(pocket(st, m, now, False),
-                                        0.5 * st.v_sleep * st.v_sleep)
                 m = st.nxt[m]
 
 
@@ -579,21 +560,18 @@ def sleep_test(st, now):
     for m in range(ncand):
         i = cands[m]
         if st.mark[i] != 0:
-            b = pocket(st, i, now, True)
             st.mark[i] = 0
-            fall_asleep(st, i, now, b)
+            fall_asleep(st, i, now)
     # the trapped ones against the supports as they are now, then all at once
     nsleep = 0
     for m in range(ntrap):
         i = trapped[m]
         b = pocket(st, i, now, False)
         if b > 0.0 and st.energy[i] < st.sleep_margin * b:
-            st.energy[i] = b
             trapped[nsleep] = i
             nsleep += 1
     for m in range(nsleep):
-        i = trapped[m]
-        fall_asleep(st, i, now, st.energy[i])
+        fall_asleep(st, trapped[m], now)
 
 
 @numba.njit(cache=True)
@@ -607,9 +585,8 @@ def initial_sleep(st):
         for i in range(len(st.x)):
             if is_static(st, i):
                 continue
-            b = pocket(st, i, 0.0, False)
-            if b >= 0.0:
-                fall_asleep(st, i, 0.0, b)
+            if pocket(st, i, 0.0, False) >= 0.0:
+                fall_asleep(st, i, 0.0)
                 changed = True
 
 
@@ -651,11 +628,12 @@ def process_collision(st, i, j, now):
         r, mu, beta0 = 1.0, 0.0, -1.0
         st.cnt[C_SOFT] += 1
     if st.asleep[j] == ASLEEP:
-        # would the hit give j, as a free grain, the energy to leave its pocket?
+        # would the hit give j, as a free grain, the speed or rim speed sleep_velocity?
         out = collide(st.vx[i], st.vy[i], st.w[i], st.a[i], st.inv_m[i],
                       0.0, 0.0, 0.0, st.a[j], 1.0 / st.m[j], nx, ny, st.q, r, mu, beta0)
+        vs2 = st.v_sleep * st.v_sleep
         aw = st.a[j] * out[5]
-        if 0.5 * (out[3] * out[3] + out[4] * out[4]) + 0.5 * st.q * aw * aw >= st.barrier[j]:
+        if out[3] * out[3] + out[4] * out[4] >= vs2 or aw * aw >= vs2:
             wake(st, j, now)
     static_j = is_static(st, j)
     # inelastic collapse: a dissipative collision within collapse_interval of the
@@ -687,7 +665,7 @@ def process_collision(st, i, j, now):
         # STALL_COLLISIONS in a row the clock has stalled, which is a collapse too
         vs = st.v_sleep
         if st.sleep and static_j and vxi * vxi + vyi * vyi <= vs * vs:
-            fall_asleep(st, i, now, pocket(st, i, now, False))
+            fall_asleep(st, i, now)
             return
         if st.short[i] >= STALL_COLLISIONS:
             st.cnt[C_STATUS] = ST_STALL
