@@ -353,3 +353,26 @@ def continuation_plan(runs: pd.DataFrame, max_duration: float,
     out["new_duration"] = duration + continue_by
     out["continuation"] = status
     return out
+
+
+def time_to_relative_error(t: np.ndarray, q: np.ndarray, target: float = 0.05,
+                           t_sat: float | None = None) -> float:
+    """The shortest run time T at which the plateau mean of Q over [t_sat, T]
+    has a relative error (Sokal's g-corrected error, analysis.stats) at or
+    below `target`, and stays there to the end; NaN when the run never gets
+    there (or its plateau mean is 0).  t_sat: the end of the transient
+    (``detect_saturation``'s when not given).  Meant for speed figures: one
+    run's error bar, not the bed-to-bed scatter (analysis.replicas)."""
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    if t_sat is None:
+        t_sat = detect_saturation(t, q).t_sat
+    start = int(np.searchsorted(t, t_sat))
+    found = math.nan
+    # from the end backwards: the earliest T after which every longer window is good
+    for k in range(len(t), start + 4, -1):
+        est = correlated_mean(q[start:k])
+        if est.mean == 0.0 or not est.error <= target * abs(est.mean):
+            break
+        found = float(t[k - 1])
+    return found

@@ -1,20 +1,28 @@
 """make bench: speed figures, printed and written to a JSON file.
 
-Event-driven engine:
-  - collisions per second (pair and fixed-grain collisions only: no cell
-    crossings, drag updates or stale events) for hard-disk-gas with 2,000
-    and 20,000 disks at area fraction 0.3;
-  - saltation-log at its default size: simulated t0 per wall second,
-    collisions per second, and the wall time to a saturated flux (the wall
-    clock at the end of the transient found by analysis.saturation).
-LIGGGHTS (pycoupling.liggghts.bench): particle-steps per second on 1 and 2
-ranks and our own overhead.  Figures only: nothing here asserts a time.
+1. edmd on a hard-disk gas (area fraction 0.3): collisions per second (pair
+   collisions only) at 2,000 and 20,000 disks.
+2. Both engines side by side, each scene on the very same bed (edmd builds
+   it, LIGGGHTS reads it), LIGGGHTS on one rank with its default settings:
+   the default sweep's scene at log u* = 0.45 and 0.6 and parabolic u* = 2.0
+   and 2.5, and saltation-log at its default size.  For each: the simulated
+   t0 per wall second of each engine (its own wall time, the run's set-up
+   excluded), the ratio edmd / LIGGGHTS, Q_s, and the wall time each engine
+   needs until its Q_s has a 5 % error bar (one run's error bar,
+   analysis.saturation.time_to_relative_error; NaN when the run ends first).
+3. edmd's cost against the bed's depth: wall time per t0 on the default
+   sweep's scene with bed.n_grains and twice as many grains (same width), at
+   every u* of the default sweep, the mean over beds of three seeds.
+4. LIGGGHTS alone (pycoupling.liggghts.bench): particle-steps per second on
+   1 and 2 ranks, and our own overhead.
+Figures only: nothing here asserts a time.
 
-    python -m pycoupling.bench [--quick] [--out bench/bench.json]
+    python -m pycoupling.bench [--quick] [--out bench/bench.json] [--no-liggghts]
 """
 from __future__ import annotations
 
 import argparse
+import math
 import platform
 import tempfile
 import time
@@ -23,13 +31,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.saturation import detect_saturation
+from analysis.saturation import detect_saturation, time_to_relative_error
 
 from .bed import build_bed
 from .edmd.engine import Simulation
 from .results import write_json
 from .runner import run_scene
 from .scene import load_scene
+from .sweepfile import load_sweep
+
+#: the side-by-side points: (profile of the default sweep, u*)
+SIDE_BY_SIDE = (("log", 0.45), ("log", 0.6), ("parabolic", 2.0), ("parabolic", 2.5))
 
 
 def gas_collisions_per_second(n: int, collisions: int) -> dict:
@@ -49,31 +61,74 @@ def gas_collisions_per_second(n: int, collisions: int) -> dict:
             f"edmd_gas_N{n}_collisions": coll}
 
 
-def saltation(quick: bool) -> dict:
-    sets = ["run.duration=30"] if quick else []
-    scene = load_scene("saltation-log", sets)
-    with tempfile.TemporaryDirectory() as folder:
-        summary = run_scene(scene, "edmd", Path(folder))
-        series = pd.read_csv(Path(folder) / "timeseries.csv")
-    sat = detect_saturation(series["t"].to_numpy(), series["flux"].to_numpy())
-    wall_at_sat = float(np.interp(sat.t_sat, series["t"], series["wall_s"]))
-    ev = summary["events"]
+def default_sweep_scene(profile: str, u_star: float, engine: str, extra: dict | None = None):
+    """The default sweep's scene of one profile at u*, with its engine's settings."""
+    spec = load_sweep("default")
+    prof = next(p for p in spec.profiles if p.label == profile)
+    sets = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}),
+            **(extra or {}), "fluid.u_star": u_star}
+    return load_scene(prof.scene, sets)
+
+
+def _engine_figures(summary: dict, series: pd.DataFrame) -> dict:
     wall = summary["engine_wall_time_s"]
-    return {"edmd_saltation_log_scene": f"saltation-log {' '.join(sets)}".strip(),
-            "edmd_saltation_log_grains": summary["n_grains"],
-            "edmd_saltation_log_sim_t0_per_wall_s": summary["sim_time"] / wall,
-            "edmd_saltation_log_collisions_per_s": summary["events_per_second"],
-            "edmd_saltation_log_tc_elastic_share": ev["tc_elastic"] / max(1, ev["pair"] + ev["fixed"]),
-            "edmd_saltation_log_events": ev,
-            "edmd_saltation_log_mean_flux": summary["mean_flux"],
-            "edmd_saltation_log_t_sat_t0": sat.t_sat,
-            "edmd_saltation_log_saturated": sat.saturated,
-            "edmd_saltation_log_wall_s_to_saturated_flux": wall_at_sat}
+    t, q = series["t"].to_numpy(), series["flux"].to_numpy()
+    t_sat = detect_saturation(t, q).t_sat
+    t5 = time_to_relative_error(t, q, 0.05, t_sat)
+    # both engines' clocks run at a steady rate over a run: wall time in proportion
+    wall5 = wall * t5 / summary["sim_time"] if math.isfinite(t5) else math.nan
+    return {"sim_t0_per_wall_s": summary["sim_time"] / wall, "engine_wall_s": wall,
+            "mean_flux": summary["mean_flux"], "mean_flux_err": summary["mean_flux_err"],
+            "t_sat_t0": t_sat, "t0_to_5pc_error": t5, "wall_s_to_5pc_error": wall5}
+
+
+def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
+    """Both engines on one bed; figures keyed by label."""
+    out = {}
+    e = run_scene(edmd_scene, "edmd", folder / f"{label}-edmd")
+    out.update({f"{label}_edmd_{k}": v for k, v in _engine_figures(
+        e, pd.read_csv(folder / f"{label}-edmd" / "timeseries.csv")).items()})
+    lg = run_scene(liggghts_scene, "liggghts", folder / f"{label}-liggghts",
+                   bed_file=folder / f"{label}-edmd" / "bed.csv")
+    out.update({f"{label}_liggghts_{k}": v for k, v in _engine_figures(
+        lg, pd.read_csv(folder / f"{label}-liggghts" / "timeseries.csv")).items()})
+    out[f"{label}_speed_ratio_edmd_over_liggghts"] = (out[f"{label}_edmd_sim_t0_per_wall_s"]
+                                                      / out[f"{label}_liggghts_sim_t0_per_wall_s"])
+    out[f"{label}_grains"] = e["n_grains"]
+    out[f"{label}_edmd_events"] = e["events"]
+    return out
+
+
+def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
+    """edmd's wall time per t0 at bed.n_grains and twice as many (section 3)."""
+    spec = load_sweep("default")
+    out = {}
+    for prof in spec.profiles:
+        for u in prof.u_star:
+            walls = {}
+            for factor in (1, 2):
+                per = []
+                for seed in seeds:
+                    base = default_sweep_scene(prof.label, u, "edmd")
+                    n = base.bed.n_grains * factor
+                    scene = base.replace(**{"bed.n_grains": n, "bed.seed": seed,
+                                            "run.duration": duration})
+                    with tempfile.TemporaryDirectory() as d:
+                        s = run_scene(scene, "edmd", Path(d))
+                    per.append(s["engine_wall_time_s"] / s["sim_time"])
+                walls[factor] = float(np.mean(per))
+            key = f"depth_{prof.label}_u{u:g}"
+            out[f"{key}_wall_s_per_t0_N"] = walls[1]
+            out[f"{key}_wall_s_per_t0_2N"] = walls[2]
+            out[f"{key}_ratio"] = walls[2] / walls[1]
+            print(f"  depth {prof.label} u*={u:g}: {1000 * walls[1]:.1f} ms/t0 at N, "
+                  f"{1000 * walls[2]:.1f} at 2N (x{walls[2] / walls[1]:.2f})", flush=True)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")
+    parser.add_argument("--quick", action="store_true", help="smaller runs (a few minutes)")
     parser.add_argument("--out", default="bench/bench.json")
     parser.add_argument("--no-liggghts", action="store_true")
     args = parser.parse_args(argv)
@@ -84,10 +139,26 @@ def main(argv: list[str] | None = None) -> int:
     for n in (2000, 20000):
         figures.update(gas_collisions_per_second(n, n_coll))
         print(f"gas N={n}: {figures[f'edmd_gas_N{n}_collisions_per_s']:.3g} collisions/s", flush=True)
-    figures.update(saltation(args.quick))
-    print(f"saltation-log: {figures['edmd_saltation_log_sim_t0_per_wall_s']:.3g} t0 per wall s, "
-          f"{figures['edmd_saltation_log_collisions_per_s']:.3g} collisions/s, saturated flux after "
-          f"{figures['edmd_saltation_log_wall_s_to_saturated_flux']:.3g} s", flush=True)
+    if not args.no_liggghts:
+        duration = 30.0 if args.quick else 120.0
+        points = [(f"{p}_u{u:g}", default_sweep_scene(p, u, "edmd", {"run.duration": duration}),
+                   default_sweep_scene(p, u, "liggghts", {"run.duration": duration}))
+                  for p, u in SIDE_BY_SIDE]
+        # saltation-log at its default size, at the issue's u* (0.3, its default, is near threshold)
+        salt = {"run.duration": 30.0 if args.quick else 100.0, "grains.mass_model": "sphere",
+                "fluid.u_star": 0.4}
+        points.append(("saltation_log", load_scene("saltation-log", salt),
+                       load_scene("saltation-log", salt)))
+        with tempfile.TemporaryDirectory() as d:
+            for label, es, ls in points:
+                figures.update(side_by_side(label, es, ls, Path(d)))
+                print(f"{label}: edmd {figures[f'{label}_edmd_sim_t0_per_wall_s']:.3g} t0/s, "
+                      f"LIGGGHTS {figures[f'{label}_liggghts_sim_t0_per_wall_s']:.3g} t0/s "
+                      f"(x{figures[f'{label}_speed_ratio_edmd_over_liggghts']:.2f}); "
+                      f"to a 5 % error bar: edmd {figures[f'{label}_edmd_wall_s_to_5pc_error']:.3g} s, "
+                      f"LIGGGHTS {figures[f'{label}_liggghts_wall_s_to_5pc_error']:.3g} s", flush=True)
+    print("edmd cost against bed depth:", flush=True)
+    figures.update(depth_scaling(10.0 if args.quick else 20.0, (1,) if args.quick else (1, 2, 3)))
     if not args.no_liggghts:
         from .liggghts.bench import measure
         figures.update(measure(quick=args.quick))

@@ -136,3 +136,21 @@ def test_continuation_plan_for_replicas():
     assert continuation_plan(one, 300.0, round_to=0.25)["continue_by"].iloc[0] == 30.25
     with pytest.raises(ValueError, match="max_duration = 0"):
         continuation_plan(runs, 0.0)
+
+
+def test_time_to_a_relative_error_on_white_noise():
+    """White noise of mean 1 and standard deviation 0.5, one sample per unit
+    time: the error of the mean after n samples is 0.5 / sqrt(n), 5 % at
+    n = 100.  The estimate (its own error bar is uncertain by about 1/sqrt(2 n)
+    relative, and the crossing is where it stays below) lands within 30 %."""
+    from analysis.saturation import time_to_relative_error
+    rng = np.random.default_rng(3)
+    found = []
+    for _ in range(20):
+        q = 1.0 + 0.5 * rng.normal(size=2000)
+        t = np.arange(2000.0)
+        found.append(time_to_relative_error(t, q, 0.05, t_sat=0.0))
+    assert np.median(found) == pytest.approx(100, rel=0.3)
+    # a run too short never gets there
+    q = 1.0 + 0.5 * rng.normal(size=50)
+    assert math.isnan(time_to_relative_error(np.arange(50.0), q, 0.05, t_sat=0.0))
