@@ -36,11 +36,18 @@ DEPOSITION_CHUNK = 2000
 
 @dataclass(frozen=True)
 class Bed:
+    """Grains in units of d; a 3D bed has z (in [0, depth), periodic) too."""
     x: np.ndarray
     y: np.ndarray
     diameter: np.ndarray
     fixed: np.ndarray  # bool
     width: float
+    z: np.ndarray | None = None
+    depth: float | None = None
+
+    @property
+    def dimensions(self) -> int:
+        return 2 if self.z is None else 3
 
     @property
     def n(self) -> int:

@@ -142,12 +142,15 @@ class Box:
     width None means 100 d for a deposited bed and, for a random gas, the side
     of the square box that gives bed.area_fraction.  periodic_y makes y periodic
     too (gas scenes; then the box is square).  lid is the height of a
-    reflecting lid, or None for none.
+    reflecting lid, or None for none.  dimensions 3 adds a span z, periodic,
+    of depth d (for a gas, None: the cube's side).
     """
     width: float | None = None
     periodic_y: bool = False
     lid: float | None = None
     gravity: float = 1.0
+    dimensions: int = 2
+    depth: float | None = None
 
     def validate(self) -> None:
         if self.width is not None:
@@ -157,6 +160,10 @@ class Box:
         if self.lid is not None:
             _positive("box.lid", self.lid)
         _non_negative("box.gravity", self.gravity)
+        _check(self.dimensions in (2, 3) and not isinstance(self.dimensions, bool),
+               "box.dimensions", self.dimensions, "2 or 3")
+        if self.depth is not None:
+            _positive("box.depth", self.depth)
 
 
 @dataclass(frozen=True)
@@ -179,13 +186,15 @@ class Bed:
     """The initial grains.
 
     method 'deposition': sequential geometric deposition (MODEL.md);
-    'random': non-overlapping random placement at area_fraction (gas scenes);
+    'random': non-overlapping random placement at area_fraction (gas scenes;
+    in 3D at volume_fraction, default 0.3);
     'file': read from `file` (a bed CSV written by pycoupling.bed).
     """
     n_grains: int = 1000
     method: str = "deposition"
     seed: int = 1
     area_fraction: float = 0.3
+    volume_fraction: float | None = None
     file: str | None = None
 
     def validate(self) -> None:
@@ -198,6 +207,10 @@ class Bed:
         _check(_is_number(self.area_fraction) and 0.0 < self.area_fraction <= 0.6,
                "bed.area_fraction", self.area_fraction,
                "a number in (0, 0.6] (random placement jams above)")
+        if self.volume_fraction is not None:
+            _check(_is_number(self.volume_fraction) and 0.0 < self.volume_fraction <= 0.45,
+                   "bed.volume_fraction", self.volume_fraction,
+                   "a number in (0, 0.45] (random placement jams above)")
         if self.method == "file":
             _check(isinstance(self.file, str) and self.file != "", "bed.file", self.file,
                    "a path to a bed CSV when bed.method = 'file'")
@@ -384,6 +397,7 @@ class Scene:
         else:
             _check(not self.box.periodic_y, "box.periodic_y", self.box.periodic_y,
                    "false unless bed.method = 'random'")
+        self._validate_dimensions()
         # the event-driven cell list needs three cells of a diameter and a contact gap
         _check(self.width >= self.grains.largest_diameter * 4, "box.width", self.width,
                f"at least four times the largest grain ({4 * self.grains.largest_diameter:g} d)")
@@ -395,6 +409,26 @@ class Scene:
                    "bottom.diameter", self.bottom.diameter,
                    "at least half the largest mobile grain")
 
+    def _validate_dimensions(self) -> None:
+        """The keys of a third dimension only in 3D, the 2D ones only in 2D."""
+        if not self.is_3d:
+            for key, value in (("box.depth", self.box.depth),
+                               ("bed.volume_fraction", self.bed.volume_fraction)):
+                _check(value is None, key, value, "unset unless box.dimensions = 3")
+            return
+        _check(self.bed.area_fraction == Bed.area_fraction, "bed.area_fraction",
+               self.bed.area_fraction, "its default in 3D: a 3D gas is set by "
+               "bed.volume_fraction")
+        if self.is_gas:
+            _check(self.box.depth is None, "box.depth", self.box.depth,
+                   "unset when bed.method = 'random': a 3D gas fills a periodic cube")
+            return
+        _check(self.box.depth is not None, "box.depth", self.box.depth,
+               "the span in z (d, periodic) when box.dimensions = 3")
+        _check(self.box.depth >= self.grains.largest_diameter * 4, "box.depth", self.box.depth,
+               f"at least four times the largest grain ({4 * self.grains.largest_diameter:g} d), "
+               "as box.width (the cell list)")
+
     # -- derived quantities -------------------------------------------------
     @property
     def width(self) -> float:
@@ -402,9 +436,51 @@ class Scene:
         if self.box.width is not None:
             return float(self.box.width)
         if self.bed.method == "random":
+            if self.is_3d:
+                return (self.bed.n_grains * mean_sphere_volume(self.grains)
+                        / self.volume_fraction) ** (1.0 / 3.0)
             return math.sqrt(self.bed.n_grains * mean_disk_area(self.grains)
                              / self.bed.area_fraction)
         return 100.0
+
+    @property
+    def dimensions(self) -> int:
+        return int(self.box.dimensions)
+
+    @property
+    def is_3d(self) -> bool:
+        return self.box.dimensions == 3
+
+    @property
+    def depth(self) -> float:
+        """The span in z in d (3D; for a gas the cube's side); 0 in 2D."""
+        if not self.is_3d:
+            return 0.0
+        return float(self.box.depth) if self.box.depth is not None else self.width
+
+    @property
+    def volume_fraction(self) -> float:
+        """A 3D gas's volume fraction (bed.volume_fraction, default 0.3)."""
+        return 0.3 if self.bed.volume_fraction is None else float(self.bed.volume_fraction)
+
+    @property
+    def mass_exponent(self) -> int:
+        """m_i = d_i ** mass_exponent: spheres in 3D, else by grains.mass_model."""
+        return 3 if self.is_3d else self.grains.mass_exponent
+
+    @property
+    def inertia_factor(self) -> float:
+        """q in I = q m a^2: 2/5 for spheres in 3D, else by grains.mass_model."""
+        return 0.4 if self.is_3d else self.grains.inertia_factor
+
+    @property
+    def grain_model(self) -> str:
+        """What the grains are, for the summary."""
+        if self.is_3d:
+            return "spheres (3D): m ~ d^3, I = 2/5 m a^2, whatever grains.mass_model says"
+        if self.grains.mass_model == "sphere":
+            return "disks with the mass and inertia of spheres: m ~ d^3, I = 2/5 m a^2"
+        return "disks: m ~ d^2, I = 1/2 m a^2"
 
     @property
     def height(self) -> float:
@@ -443,6 +519,19 @@ class Scene:
         for key, value in dotted.items():
             _set_dotted(data, key, value)
         return scene_from_dict(data)
+
+
+def mean_sphere_volume(grains: Grains) -> float:
+    """Mean of pi d^3 / 6 over the size distribution (d in units of the mean)."""
+    if grains.size_distribution == "polydisperse":
+        w = grains.width  # E[d^3] for d uniform in [1 - w, 1 + w]
+        mean_d3 = ((1 + w) ** 4 - (1 - w) ** 4) / (8 * w) if w > 0 else 1.0
+    elif grains.size_distribution == "bidisperse":
+        small, large = bidisperse_diameters(grains.size_ratio, grains.large_fraction)
+        mean_d3 = (1 - grains.large_fraction) * small ** 3 + grains.large_fraction * large ** 3
+    else:
+        mean_d3 = 1.0
+    return math.pi / 6.0 * mean_d3
 
 
 def mean_disk_area(grains: Grains) -> float:

@@ -60,7 +60,7 @@ class Simulation:
         n = bed.n
         g = scene.grains
         a = 0.5 * bed.diameter
-        mass = bed.diameter ** g.mass_exponent
+        mass = bed.diameter ** scene.mass_exponent
         x = np.mod(bed.x, bed.width)
         at_rest = velocities is None and not scene.is_gas
         if at_rest:
@@ -109,7 +109,7 @@ class Simulation:
         params = dict(
             L=float(L), H=float(H) if math.isfinite(H) else 0.0, g=float(scene.box.gravity),
             r=float(g.restitution), mu=float(g.friction), beta0=float(g.beta0),
-            q=float(g.inertia_factor), tc=float(e.tc), elastic_speed=float(e.elastic_speed),
+            q=float(scene.inertia_factor), tc=float(e.tc), elastic_speed=float(e.elastic_speed),
             collapse=float(e.collapse_interval), v_sleep=float(e.sleep_velocity),
             sleep_margin=float(e.sleep_margin), ymin=ymin, csx=L / ncx, csy=float(csy),
             ncx=ncx, ncy=ncy, periodic_y=bool(periodic),
@@ -248,7 +248,7 @@ class Simulation:
         x, y, vx, vy = self.state()
         st, mob = self.arr, self.mobile
         m = st.m
-        q = self.scene.grains.inertia_factor
+        q = self.scene.inertia_factor
         return {"t": self.time,
                 "flux": float(np.sum(m[mob] * vx[mob]) / self.width),
                 "kinetic_energy": float(0.5 * np.sum(m[mob] * (vx[mob] ** 2 + vy[mob] ** 2))),
