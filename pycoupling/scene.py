@@ -281,7 +281,8 @@ class Edmd:
     elastic_speed: collisions whose normal impact speed is below this are
     elastic and smooth, as the TC model makes them (0 switches it off).
     dt_drag: interval of the drag's velocity updates.
-    sleep: put grains at rest to sleep (pycoupling.edmd.core): a grain held by
+    sleep: put grains at rest to sleep (pycoupling.edmd.core; off, only a grain
+    wedged in a stalled chatter of elastic collisions sleeps): a grain held by
     its static supports against its load (gravity and the drag at rest) falls
     asleep when it is slow (speed and rim speed below sleep_velocity) or when
     its kinetic energy is below sleep_margin times the energy it needs to

@@ -660,11 +660,13 @@ def process_collision(st, i, j, now):
         log_event(st, now, i, j, EV_COLL)
     if not bad and st.short[i] >= 16:
         # elastic (TC) collisions of a grain at one instant, over and over: a grain
-        # wedged at rest between static grains (asleep, exactly), or a chain of
-        # touching grains passing an impulse on (Newton's cradle, finite); past
-        # STALL_COLLISIONS in a row the clock has stalled, which is a collapse too
+        # wedged at rest between static grains (asleep, exactly: even with
+        # edmd.sleep off, since the clock would stall; hits wake it as any
+        # sleeping grain), or a chain of touching grains passing an impulse on
+        # (Newton's cradle, finite); past STALL_COLLISIONS in a row the clock has
+        # stalled, which is a collapse too
         vs = st.v_sleep
-        if st.sleep and static_j and vxi * vxi + vyi * vyi <= vs * vs:
+        if st.g > 0.0 and static_j and vxi * vxi + vyi * vyi <= vs * vs:
             fall_asleep(st, i, now)
             return
         if st.short[i] >= STALL_COLLISIONS:
