@@ -286,7 +286,10 @@ class Edmd:
     its static supports against its load (gravity and the drag at rest) falls
     asleep when it is slow (speed and rim speed below sleep_velocity) or when
     its kinetic energy is below sleep_margin times the energy it needs to
-    climb out of its pocket; it wakes when a hit would give it that energy.
+    climb out of its pocket; it wakes when a hit would give it, as a free
+    grain, the speed sleep_velocity, unless it lies more than wake_depth below
+    the bed surface as it is (re-measured at every output): there the bed is
+    rigid, as its fixed bottom is (inf: it responds to every hit).
     temperature: initial kinetic temperature of a gas (k T / m, in g d).
     collapse_interval: inelastic collapse is declared at a dissipative
     collision less than collapse_interval t0 after the grain's previous one
@@ -303,6 +306,7 @@ class Edmd:
     sleep: bool = True
     sleep_velocity: float = 0.02
     sleep_margin: float = 0.5
+    wake_depth: float = math.inf
     temperature: float = 1.0
     collapse_interval: float = 1e-7
     match: str = "none"
@@ -315,6 +319,8 @@ class Edmd:
         _positive("edmd.sleep_velocity", self.sleep_velocity)
         _check(_is_number(self.elastic_speed) and 0.0 <= self.elastic_speed <= 0.1,
                "edmd.elastic_speed", self.elastic_speed, "a number in [0, 0.1] sqrt(g d)")
+        _check(_is_number(self.wake_depth) and self.wake_depth > 0.0, "edmd.wake_depth",
+               self.wake_depth, "a depth > 0 in d below the bed surface, or inf")
         _check(_is_number(self.sleep_margin) and 0.0 <= self.sleep_margin <= 1.0,
                "edmd.sleep_margin", self.sleep_margin,
                "a number in [0, 1] (a fraction of the escape energy)")

@@ -62,19 +62,20 @@ def test_a_load_outside_the_cone_of_the_supports_is_not_held(offset_deg):
     assert held == (offset_deg < 0)
 
 
-def _hit_from_above(speed_factor):
+def _hit_from_above(speed_factor, *sets, y_surface=None):
     """A sleeping grain in a 30-degree pocket, hit head-on from straight above
     by an equal grain that falls onto it.  As a free grain, a head-on hit of
     smooth equal disks would give it (1 + r)/2 of the impact speed; the drop
     height is set so that this is speed_factor times sleep_velocity.  Returns
     the simulation and the time of the hit."""
     theta = math.radians(30.0)
-    scene = _pocket_scene("grains.friction=0")
+    scene = _pocket_scene("grains.friction=0", *sets)
     r = scene.grains.restitution
     v_hit = speed_factor * scene.edmd.sleep_velocity * 2.0 / (1.0 + r)
     drop = 0.5 * v_hit ** 2
     bed = _pocket(theta, extra=[(5.0, math.cos(theta) + 1.0 + drop, False)])
-    sim = Simulation(scene, bed, log_events=10, velocities=(np.zeros(4), np.zeros(4)))
+    sim = Simulation(scene, bed, log_events=10, velocities=(np.zeros(4), np.zeros(4)),
+                     y_surface=y_surface)
     c.fall_asleep(sim.st, 2, 0.0)
     return sim, v_hit  # g = 1: the hit comes at t = v_hit
 
@@ -118,3 +119,13 @@ def test_a_grain_caged_by_static_neighbours_has_an_infinite_barrier():
     assert c.pocket(sim.st, 2, 0.0, False) == math.inf
     open_ = Simulation(_pocket_scene(), _pocket(theta), velocities=(np.zeros(3), np.zeros(3)))
     assert c.pocket(open_.st, 2, 0.0, False) == pytest.approx(1.0 - math.cos(theta), rel=1e-12)
+
+
+@pytest.mark.parametrize("surface, wakes", [(1.5, True), (4.0, False)])
+def test_below_the_wake_depth_a_hit_leaves_the_bed_rigid(surface, wakes):
+    """edmd.wake_depth = 2: the hit of the previous test (1.05 sleep_velocity)
+    wakes the grain (centre at 0.87 d) when the bed surface is at 1.5 d, and
+    not when it is at 4 d, 3.1 d above it."""
+    sim, t_hit = _hit_from_above(1.05, "edmd.wake_depth=2", y_surface=surface)
+    sim.run_until(t_hit * (1 + 1e-9))
+    assert sim.events["wake"] == (1 if wakes else 0)

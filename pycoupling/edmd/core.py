@@ -32,9 +32,10 @@ sleep_velocity: slow grains holding each other fall asleep together) or
 trapped (kinetic energy below sleep_margin times its barrier).  A sleeping
 grain is an infinite mass and feels no drag.  It wakes when a hit would give
 it, as a free grain, a speed or rim speed of sleep_velocity (so that every
-hit that matters is one between free grains, as without sleeping), or when a
-neighbour that held it wakes (``wake``: a cascade through the grains that
-lose their hold).
+hit that matters is one between free grains, as without sleeping), unless it
+lies deeper than wake_depth below the bed surface (there the bed is rigid, as
+its fixed bottom is), or when a neighbour that held it wakes (``wake``: a
+cascade through the grains that lose their hold).
 """
 from __future__ import annotations
 
@@ -100,7 +101,9 @@ OTHER_ARRAYS = (
     "cnt",                 # counters (C_*)
     "acc",                 # [collision virial]
     "log",                 # the first events (time, i, j, kind), for tests
-    "fl",                  # [bed surface height y_s], changed by re-measuring
+    "fl",                  # [y_s of the fluid profile (re-measured with
+                           #  fluid.bed_surface = 'measured'), the bed surface as
+                           #  it is now (re-measured at every output: wake_depth)]
 )
 PARAMS = (
     "L", "H", "g",         # box width, box height (periodic y) or 0, gravity
@@ -109,7 +112,7 @@ PARAMS = (
     "tc",                  # TC model: elastic within tc of a grain's last collision
     "elastic_speed",       # elastic (and smooth) below this normal impact speed
     "collapse",            # collapse_interval
-    "v_sleep", "sleep_margin",
+    "v_sleep", "sleep_margin", "wake_depth",
     "ymin", "csx", "csy", "ncx", "ncy",  # the cell grid
     "periodic_y", "has_lid", "lid", "sleep", "logging",
     "profile", "drag_law", "u_star", "kappa", "h0", "delta", "tau",  # the fluid
@@ -633,7 +636,8 @@ def process_collision(st, i, j, now):
                       0.0, 0.0, 0.0, st.a[j], 1.0 / st.m[j], nx, ny, st.q, r, mu, beta0)
         vs2 = st.v_sleep * st.v_sleep
         aw = st.a[j] * out[5]
-        if out[3] * out[3] + out[4] * out[4] >= vs2 or aw * aw >= vs2:
+        if (out[3] * out[3] + out[4] * out[4] >= vs2 or aw * aw >= vs2) and \
+                st.y[j] > st.fl[1] - st.wake_depth:
             wake(st, j, now)
     static_j = is_static(st, j)
     # inelastic collapse: a dissipative collision within collapse_interval of the

@@ -111,7 +111,7 @@ class Simulation:
             r=float(g.restitution), mu=float(g.friction), beta0=float(g.beta0),
             q=float(scene.inertia_factor), tc=float(e.tc), elastic_speed=float(e.elastic_speed),
             collapse=float(e.collapse_interval), v_sleep=float(e.sleep_velocity),
-            sleep_margin=float(e.sleep_margin), ymin=ymin, csx=L / ncx, csy=float(csy),
+            sleep_margin=float(e.sleep_margin), wake_depth=float(e.wake_depth), ymin=ymin, csx=L / ncx, csy=float(csy),
             ncx=ncx, ncy=ncy, periodic_y=bool(periodic),
             has_lid=bool(scene.box.lid is not None and not periodic),
             lid=float(scene.box.lid) if scene.box.lid is not None else 0.0,
@@ -128,7 +128,8 @@ class Simulation:
                       hpos=np.arange(n, dtype=np.int64), awake=np.zeros(n, np.int64),
                       work=np.zeros(2 * n, np.int64), head=np.full(ncx * ncy, -1, np.int64),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
-                      log=np.zeros((max(log_events, 1), 4)), fl=np.array([float(y_surface)]))
+                      log=np.zeros((max(log_events, 1), 4)),
+                      fl=np.array([float(y_surface), float(y_surface)]))
         self._assemble(arrays, params, time=0.0, k_drag=1)
         heap_build(self.arr.ev_t, self.arr.heap, self.arr.hpos)
         c.start(self.st)
@@ -274,9 +275,13 @@ class Simulation:
                 raise LostGrainsError(f"{len(lost)} grains fell through the bottom by t = "
                                   f"{self.time:.6g} t0 (grain {lost[0]} at y = {y[lost[0]]:.3g})")
 
-    def remeasure_bed_surface(self) -> None:
+    def remeasure_bed_surface(self, fluid: bool) -> None:
+        """The bed surface as it is now: for edmd.wake_depth, and with fluid
+        for the fluid profile's y_s too."""
         x, y, vx, vy = self.state()
-        self.arr.fl[0] = bed_surface_height(y, 2 * self.arr.a, self.width)
+        self.arr.fl[1] = bed_surface_height(y, 2 * self.arr.a, self.width)
+        if fluid:
+            self.arr.fl[0] = self.arr.fl[1]
 
     def snapshot(self) -> Snapshot:
         x, y, vx, vy = self.state()
@@ -370,8 +375,9 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
                 sim.check()
             except EngineError as exc:
                 raise type(exc)(exc.reason, out) from None
-            if scene.fluid.bed_surface == "measured" and not scene.is_gas:
-                sim.remeasure_bed_surface()
+            if not scene.is_gas and (math.isfinite(scene.edmd.wake_depth)
+                                     or scene.fluid.bed_surface == "measured"):
+                sim.remeasure_bed_surface(scene.fluid.bed_surface == "measured")
             rows.append(sim.measure() | {"wall_s": time.perf_counter() - start})
             bar.update(sim.time - t_start - bar.n)
             wall_clock_check()
