@@ -191,7 +191,7 @@ def edmd_impacts(scene: Scene, impacts: list[Impact]) -> pd.DataFrame:
         if events["pair"] + events["fixed"] != 1:
             raise EngineError(f"the event-driven impact {imp} had {events['pair']} pair and "
                               f"{events['fixed']} fixed-grain collisions, expected one")
-        _, _, vx, vy = sim.state()
+        _, _, _, vx, vy, _ = sim.state()
         w = sim.spin
         dv = np.array([vx[0] - vx[1], vy[0] - vy[1]])
         rows.append(_row("edmd", imp, dv, w[0], w[1], q, 0.0, 0.0, True, 0.0))

@@ -586,6 +586,8 @@ def _coerce(key: str, value: Any, f: dataclasses.Field) -> Any:
         return None
     if "float" in str(f.type) and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if "float" in str(f.type) and isinstance(value, str) and value.lower() in ("inf", "+inf"):
+        return math.inf  # as summary.json writes an infinite value (JSON has none)
     return value
 
 

@@ -231,3 +231,83 @@ def reference_events(x, y, vx, vy, w, a, mass, fixed, L, g, r, mu, beta0, q, tc,
             t_last[j] = t
         events.append((t, min(i, j), max(i, j)))
     return events
+
+
+def reference_events_3d(x, y, z, v, a, mass, fixed, L, D, g, r, mu, beta0, q, tc, n_events,
+                        lid=None):
+    """The first n_events collisions (t, i, j), i < j (j = -1 at the lid), of
+    spheres: the 3D kernels (pycoupling.edmd.kernels3d), periodic in x (width
+    L) and z (span D), gravity g along -y, the TC model; no fluid, no
+    sleeping.  v: (n, 3)."""
+    from pycoupling.edmd.kernels3d import collide3d, free_pair_time_3d, static_pair_time_3d
+
+    pos = np.column_stack([x, y, z]).astype(float)
+    v = np.array(v, float)
+    w = np.zeros((len(x), 3))
+    fixed = np.asarray(fixed, bool)
+    n = len(x)
+    inv_m = np.where(fixed, 0.0, 1.0 / mass)
+    t = 0.0
+    t_last = np.full(n, -1e300)
+    events = []
+    for _ in range(n_events):
+        best, bi, bj = math.inf, -1, -1
+        for i in range(n):
+            if fixed[i]:
+                continue
+            if lid is not None:
+                level = lid - a[i]
+                disc = v[i, 1] ** 2 - 2 * g * (level - pos[i, 1])
+                if v[i, 1] > 0 and disc >= 0:
+                    tl = 2 * (level - pos[i, 1]) / (v[i, 1] + math.sqrt(disc))
+                    if tl < best:
+                        best, bi, bj = tl, i, -1
+            for j in range(n):
+                if j == i or (not fixed[j] and j < i):
+                    continue
+                rx = _wrap(pos[i, 0] - pos[j, 0], L)
+                ry = pos[i, 1] - pos[j, 1]
+                rz = _wrap(pos[i, 2] - pos[j, 2], D)
+                s = a[i] + a[j]
+                if fixed[j]:
+                    disc = v[i, 1] ** 2 - 2 * g * (pos[j, 1] - s - pos[i, 1])
+                    if g > 0 and disc < 0:
+                        continue
+                    horizon = (v[i, 1] + math.sqrt(disc)) / g if g > 0 else math.inf
+                    tij = static_pair_time_3d(rx, ry, rz, v[i, 0], v[i, 1], v[i, 2], g, s,
+                                              horizon)
+                else:
+                    dv = v[i] - v[j]
+                    tij = free_pair_time_3d(rx, ry, rz, dv[0], dv[1], dv[2], s)
+                if tij < best:
+                    best, bi, bj = tij, i, j
+        if not math.isfinite(best):
+            break
+        mob = ~fixed
+        pos[mob] += v[mob] * best
+        pos[mob, 1] -= 0.5 * g * best ** 2
+        v[mob, 1] -= g * best
+        pos[:, 0] %= L
+        pos[:, 2] %= D
+        t += best
+        i, j = bi, bj
+        if j < 0:
+            v[i, 1] = -r * abs(v[i, 1])
+            events.append((t, i, -1))
+            continue
+        rx = _wrap(pos[i, 0] - pos[j, 0], L)
+        ry = pos[i, 1] - pos[j, 1]
+        rz = _wrap(pos[i, 2] - pos[j, 2], D)
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
+        rr, mm, bb = r, mu, beta0
+        if tc > 0 and (t - t_last[i] < tc or (not fixed[j] and t - t_last[j] < tc)):
+            rr, mm, bb = 1.0, 0.0, -1.0
+        out = collide3d(*v[i], *w[i], a[i], inv_m[i], *v[j], *w[j], a[j], inv_m[j],
+                        rx / d, ry / d, rz / d, q, rr, mm, bb)
+        v[i], w[i] = out[0:3], out[3:6]
+        t_last[i] = t
+        if not fixed[j]:
+            v[j], w[j] = out[6:9], out[9:12]
+            t_last[j] = t
+        events.append((t, min(i, j), max(i, j)))
+    return events

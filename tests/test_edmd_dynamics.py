@@ -154,7 +154,7 @@ def test_free_flight_under_gravity_and_drag_converges_to_the_integration():
         for k in range(1, int(round(t_end / dt)) + 1):
             sim.run_until(k * dt)
             sim.drag_and_sleep(dt, True)
-        x, y, vx, vy = sim.state()
+        x, y, _, vx, vy, _ = sim.state()
         assert y[0] == pytest.approx(ref[1], rel=1e-9)  # gravity is exact
         errors.append(abs(x[0] - 0.5 - ref[0]))
     assert errors[-1] / ref[0] < 5e-3
@@ -224,7 +224,7 @@ def test_elastic_bed_under_gravity_conserves_energy():
     m = bed.diameter ** 2
 
     def energy():
-        x, y, vx, vy = sim.state()
+        x, y, _, vx, vy, _ = sim.state()
         return float(np.sum(m[mob] * (0.5 * (vx[mob] ** 2 + vy[mob] ** 2) + y[mob])))
     e0 = energy()
     t = 0.0
@@ -252,7 +252,7 @@ def test_fast_engine_matches_naive_reference_over_a_bed_with_drag_and_sleep(elas
                                          f"edmd.elastic_speed={elastic_speed}"])
     bed = build_bed(scene)
     sim = Simulation(scene, bed, log_events=N_BED_EVENTS)
-    x0, y0, _, _ = sim.state()
+    x0, y0, _, _, _, _ = sim.state()
     asleep0 = sim.asleep.copy()
     dt = scene.edmd.dt_drag
     k = 1

@@ -1,14 +1,22 @@
 """The scheduler of the event-driven engine (numba): cells, predictions,
 event processing, the drag's velocity updates, sleeping grains.
 
-All state lives in one ``State`` (a NamedTuple of arrays, built by
-pycoupling.edmd.engine.Simulation), with the scene's numbers in its
-``Params``.  Per grain: position, velocity and spin at the grain's own time
-``t``, radius, mass, the TC bookkeeping, the cell links;
-per grain too its one queued event (``ev_*``, in the heap of
-pycoupling.edmd.queue).  An event names a partner and the partner's
+All state lives in one ``State`` (a numba StructRef with named fields, built
+by pycoupling.edmd.engine.Simulation), with the scene's numbers.  Per grain:
+position, velocity and spin at the grain's own time ``t``, radius, mass, the
+TC bookkeeping, the cell links; per grain too its one queued event
+(``ev_*``, in the heap of pycoupling.edmd.queue).  An event names a partner and the partner's
 ``count`` when it was predicted: a different count now means the event is
 stale.
+
+Dimensions.  One code path for disks (2D) and spheres (3D): the field
+``dims`` is a tuple of 2 or 3 numbers, so ``is3d`` is a constant of each
+compiled version (numba compiles one per tuple length, and LLVM drops the
+branches of the other dimension).  In 2D the z arrays are zeros and every z
+term adds exact zeros, so that 2D runs are bit for bit those of a 2D-only
+engine; the kernels are the 2D ones (pycoupling.edmd.kernels) in 2D and the
+3D ones (pycoupling.edmd.kernels3d) in 3D.  z is horizontal and periodic
+(span D), gravity along -y, the drag along x.
 
 Times: one global clock in double precision and a local time per grain
 (Lubachevsky's lazy update): a grain's state is moved forward only when it
@@ -35,7 +43,9 @@ it, as a free grain, a speed or rim speed of sleep_velocity (so that every
 hit that matters is one between free grains, as without sleeping), unless it
 lies deeper than wake_depth below the bed surface (there the bed is rigid, as
 its fixed bottom is), or when a neighbour that held it wakes (``wake``: a
-cascade through the grains that lose their hold).
+cascade through the grains that lose their hold).  In 3D the barrier is not
+computed (the escape leads over the saddle between two supports): grains
+fall asleep only when held and slow.
 """
 from __future__ import annotations
 
@@ -49,6 +59,7 @@ from numba.experimental import structref
 from ..fluid import profile_value, relax_velocity
 from .kernels import INF, collide, escape_energy, fall_time, free_pair_time, rise_time, \
     static_pair_time
+from .kernels3d import collide3d, free_pair_time_3d, static_pair_time_3d
 from .queue import heap_update
 
 # event kinds
@@ -74,8 +85,10 @@ STALL_COLLISIONS = 2000
 # fields: per-grain arrays, the queue, scratch lists, counters and the scene's
 # numbers.  Python keeps its own references to the same arrays (engine.py).
 GRAIN_FLOATS = (
-    "x", "y", "vx", "vy",  # position and velocity at the grain's own time t
-    "w",                   # spin
+    "x", "y", "z",         # position at the grain's own time t (z: 3D only)
+    "vx", "vy", "vz",      # velocity at t
+    "w",                   # spin (its z component in 3D)
+    "wx", "wy",            # the spin's x and y components (3D only)
     "t",                   # the grain's own time
     "a", "m", "inv_m",     # radius, mass, inverse mass (0 for a static grain)
     "t_last",              # time of its last collision (TC model)
@@ -86,7 +99,7 @@ GRAIN_INTS = (
     "fixed", "asleep",     # asleep: AWAKE, ASLEEP or WAKING
     "count",               # changes of the grain's motion (events' validity)
     "short",               # collisions in a row within collapse_interval
-    "cx", "cy", "nxt", "prv",  # cell and its doubly linked list
+    "cx", "cy", "cz", "nxt", "prv",  # cell and its doubly linked list
     "mark",                # scratch flag of the sleep test
     "awake_pos",           # its place in `awake`, or -1
     "ev_kind", "ev_partner", "ev_count",  # its queued event: kind, partner, the
@@ -101,19 +114,21 @@ OTHER_ARRAYS = (
     "cnt",                 # counters (C_*)
     "acc",                 # [collision virial]
     "log",                 # the first events (time, i, j, kind), for tests
+    "nrm",                 # scratch: contact normals of the 3D sleep test
     "fl",                  # [y_s of the fluid profile (re-measured with
                            #  fluid.bed_surface = 'measured'), the bed surface as
                            #  it is now (re-measured at every output: wake_depth)]
 )
 PARAMS = (
-    "L", "H", "g",         # box width, box height (periodic y) or 0, gravity
+    "dims",                # (0.0, 0.0) in 2D, (0.0, 0.0, 0.0) in 3D: see is3d
+    "L", "H", "D", "g",    # box width, box height (periodic y) or 0, span (3D), gravity
     "r", "mu", "beta0", "q",  # restitution, friction, max tangential restitution,
                               # inertia factor I = q m a^2
     "tc",                  # TC model: elastic within tc of a grain's last collision
     "elastic_speed",       # elastic (and smooth) below this normal impact speed
     "collapse",            # collapse_interval
     "v_sleep", "sleep_margin", "wake_depth",
-    "ymin", "csx", "csy", "ncx", "ncy",  # the cell grid
+    "ymin", "csx", "csy", "csz", "ncx", "ncy", "ncz",  # the cell grid (ncz = 1 in 2D)
     "periodic_y", "has_lid", "lid", "sleep", "logging",
     "profile", "drag_law", "u_star", "kappa", "h0", "delta", "tau",  # the fluid
     "overlap_tol",
@@ -135,6 +150,16 @@ structref.define_proxy(State, StateType, list(FIELDS))
 
 
 @numba.njit(cache=True, inline="always")
+def is3d(st):
+    return len(st.dims) == 3
+
+
+@numba.njit(cache=True, inline="always")
+def n_neighbour_cells(st):
+    return 27 if is3d(st) else 9
+
+
+@numba.njit(cache=True, inline="always")
 def is_static(st, i):
     return st.fixed[i] != 0 or st.asleep[i] != AWAKE
 
@@ -146,13 +171,14 @@ def wrap(d, L):
 
 @numba.njit(cache=True, inline="always")
 def pos_at(st, i, t):
-    """(x, y, vx, vy) of grain i at time t, without moving it."""
+    """(x, y, z, vx, vy, vz) of grain i at time t, without moving it."""
     if is_static(st, i):
-        return st.x[i], st.y[i], 0.0, 0.0
+        return st.x[i], st.y[i], st.z[i], 0.0, 0.0, 0.0
     g = st.g
     dt = t - st.t[i]
-    return (st.x[i] + st.vx[i] * dt, st.y[i] + st.vy[i] * dt - 0.5 * g * dt * dt,
-            st.vx[i], st.vy[i] - g * dt)
+    z = st.z[i] + st.vz[i] * dt if is3d(st) else 0.0
+    return (st.x[i] + st.vx[i] * dt, st.y[i] + st.vy[i] * dt - 0.5 * g * dt * dt, z,
+            st.vx[i], st.vy[i] - g * dt, st.vz[i])
 
 
 @numba.njit(cache=True, inline="always")
@@ -165,17 +191,35 @@ def advance(st, i, t):
         st.x[i] += st.vx[i] * dt
         st.y[i] += st.vy[i] * dt - 0.5 * g * dt * dt
         st.vy[i] -= g * dt
+        if is3d(st):
+            st.z[i] += st.vz[i] * dt
     st.t[i] = t
 
 
 @numba.njit(cache=True, inline="always")
-def separation(st, i, j, xi, yi, xj, yj):
-    """The periodic image of r_i - r_j."""
+def separation(st, xi, yi, zi, xj, yj, zj):
+    """The periodic image of r_i - r_j (rz = 0 in 2D)."""
     rx = wrap(xi - xj, st.L)
     ry = yi - yj
     if st.periodic_y:
         ry = wrap(ry, st.H)
-    return rx, ry
+    rz = wrap(zi - zj, st.D) if is3d(st) else 0.0
+    return rx, ry, rz
+
+
+@numba.njit(cache=True, inline="always")
+def distance(rx, ry, rz):
+    return math.sqrt(rx * rx + ry * ry + rz * rz)
+
+
+@numba.njit(cache=True, inline="always")
+def rim_speed2(st, i):
+    """|a w|^2 of grain i."""
+    a2 = st.a[i] * st.a[i]
+    w2 = st.w[i] * st.w[i]
+    if is3d(st):
+        w2 += st.wx[i] * st.wx[i] + st.wy[i] * st.wy[i]
+    return a2 * w2
 
 
 @numba.njit(cache=True, inline="always")
@@ -188,11 +232,17 @@ def last_time_above(y, vy, g, level):
 
 
 # -- cells ---------------------------------------------------------------------
+@numba.njit(cache=True, inline="always")
+def cell_index(st, cx, cy, cz):
+    return (cz * st.ncy + cy) * st.ncx + cx
+
+
 @numba.njit(cache=True)
-def cell_insert(st, i, cx, cy):
-    c = cy * st.ncx + cx
+def cell_insert(st, i, cx, cy, cz):
+    c = cell_index(st, cx, cy, cz)
     st.cx[i] = cx
     st.cy[i] = cy
+    st.cz[i] = cz
     st.prv[i] = -1
     st.nxt[i] = st.head[c]
     if st.head[c] >= 0:
@@ -202,7 +252,7 @@ def cell_insert(st, i, cx, cy):
 
 @numba.njit(cache=True)
 def cell_remove(st, i):
-    c = st.cy[i] * st.ncx + st.cx[i]
+    c = cell_index(st, st.cx[i], st.cy[i], st.cz[i])
     p, n = st.prv[i], st.nxt[i]
     if p >= 0:
         st.nxt[p] = n
@@ -213,20 +263,25 @@ def cell_remove(st, i):
 
 
 @numba.njit(cache=True, inline="always")
-def neighbour_cell(st, cx, cy, n):
-    """The n-th (0 to 8) of the 3 x 3 cells around cell (cx, cy), or -1 for
-    one beyond a non-periodic edge."""
+def neighbour_cell(st, i, n):
+    """The n-th (0 to 8 in 2D, 0 to 26 in 3D) of the cells around grain i's,
+    or -1 for one beyond a non-periodic edge."""
     ncx, ncy = st.ncx, st.ncy
-    yy = cy + n // 3 - 1
+    zz = 0
+    m = n
+    if is3d(st):
+        zz = (st.cz[i] + n // 9 - 1) % st.ncz
+        m = n % 9
+    yy = st.cy[i] + m // 3 - 1
     if st.periodic_y:
         yy %= ncy
     elif yy < 0 or yy >= ncy:
         return -1
-    return yy * ncx + (cx + n % 3 - 1) % ncx
+    return (zz * ncy + yy) * ncx + (st.cx[i] + m % 3 - 1) % ncx
 
 
 @numba.njit(cache=True)
-def cell_of(st, x, y):
+def cell_of(st, x, y, z):
     cx = int(math.floor(x / st.csx))
     cx = min(max(cx, 0), st.ncx - 1)
     cy = int(math.floor((y - st.ymin) / st.csy))
@@ -234,16 +289,19 @@ def cell_of(st, x, y):
         cy = cy % st.ncy
     else:
         cy = min(max(cy, 0), st.ncy - 1)
-    return cx, cy
+    cz = 0
+    if is3d(st):
+        cz = min(max(int(math.floor(z / st.csz)), 0), st.ncz - 1)
+    return cx, cy, cz
 
 
 @numba.njit(cache=True)
 def cell_time(st, i, now):
     """Time from `now` until grain i leaves its cell, and the direction
-    (0: -x, 1: +x, 2: -y, 3: +y).  The bottom and top rows of a bed's grid
-    are open downwards and upwards."""
+    (0: -x, 1: +x, 2: -y, 3: +y, 4: -z, 5: +z).  The bottom and top rows of a
+    bed's grid are open downwards and upwards."""
     g = st.g
-    x, y, vx, vy = pos_at(st, i, now)
+    x, y, z, vx, vy, vz = pos_at(st, i, now)
     cx, cy = st.cx[i], st.cy[i]
     best = INF
     d = -1
@@ -263,6 +321,16 @@ def cell_time(st, i, now):
         t = fall_time(max(y, lo), vy, g, lo)
         if t < best:
             best, d = t, 2
+    if is3d(st):
+        cz = st.cz[i]
+        if vz > 0.0:
+            t = max(((cz + 1) * st.csz - z) / vz, 0.0)
+            if t < best:
+                best, d = t, 5
+        elif vz < 0.0:
+            t = max((cz * st.csz - z) / vz, 0.0)
+            if t < best:
+                best, d = t, 4
     return best, d
 
 
@@ -280,8 +348,8 @@ def set_event(st, i, t, kind, partner, count):
 def static_time(st, i, k, now, horizon):
     """Contact time of mobile i with static k, searched up to `horizon`."""
     g = st.g
-    xi, yi, vxi, vyi = pos_at(st, i, now)
-    rx, ry = separation(st, i, k, xi, yi, st.x[k], st.y[k])
+    xi, yi, zi, vxi, vyi, vzi = pos_at(st, i, now)
+    rx, ry, rz = separation(st, xi, yi, zi, st.x[k], st.y[k], st.z[k])
     sigma = st.a[i] + st.a[k]
     if g > 0.0:
         h = last_time_above(yi, vyi, g, st.y[k] - sigma)
@@ -289,17 +357,21 @@ def static_time(st, i, k, now, horizon):
             return INF
         horizon = min(horizon, h)
     # out of reach within the horizon: the gap exceeds the distance flown
-    gap = math.sqrt(rx * rx + ry * ry) - sigma
-    if gap > horizon * (math.sqrt(vxi * vxi + vyi * vyi) + 0.5 * g * horizon):
+    gap = distance(rx, ry, rz) - sigma
+    if gap > horizon * (distance(vxi, vyi, vzi) + 0.5 * g * horizon):
         return INF
+    if is3d(st):
+        return static_pair_time_3d(rx, ry, rz, vxi, vyi, vzi, g, sigma, horizon)
     return static_pair_time(rx, ry, vxi, vyi, g, sigma, horizon)
 
 
 @numba.njit(cache=True)
 def mobile_time(st, i, k, now):
-    xi, yi, vxi, vyi = pos_at(st, i, now)
-    xk, yk, vxk, vyk = pos_at(st, k, now)
-    rx, ry = separation(st, i, k, xi, yi, xk, yk)
+    xi, yi, zi, vxi, vyi, vzi = pos_at(st, i, now)
+    xk, yk, zk, vxk, vyk, vzk = pos_at(st, k, now)
+    rx, ry, rz = separation(st, xi, yi, zi, xk, yk, zk)
+    if is3d(st):
+        return free_pair_time_3d(rx, ry, rz, vxi - vxk, vyi - vyk, vzi - vzk, st.a[i] + st.a[k])
     return free_pair_time(rx, ry, vxi - vxk, vyi - vyk, st.a[i] + st.a[k])
 
 
@@ -307,8 +379,8 @@ def mobile_time(st, i, k, now):
 def notify_static(st, i, now):
     """Grain i has just become static: each mobile neighbour k gets the
     contact with i when it comes before k's own queued event."""
-    for n in range(9):
-        c = neighbour_cell(st, st.cx[i], st.cy[i], n)
+    for n in range(n_neighbour_cells(st)):
+        c = neighbour_cell(st, i, n)
         if c < 0:
             continue
         k = st.head[c]
@@ -335,7 +407,7 @@ def predict(st, i, now):
     kind = EV_CELL
     partner = d
     if st.has_lid:
-        x, y, vx, vy = pos_at(st, i, now)
+        x, y, z, vx, vy, vz = pos_at(st, i, now)
         level = st.lid - st.a[i]
         if y < level:
             t = rise_time(y, vy, st.g, level)
@@ -345,13 +417,12 @@ def predict(st, i, now):
             best, kind, partner = t, EV_LID, -1
     # mobile neighbours first (a cheap quadratic each), then the static ones with
     # the horizon shrunk to the best time so far (a quartic each, mostly skipped)
-    cx, cy = st.cx[i], st.cy[i]
     any_static = False
     for static_pass in range(2):
         if static_pass == 1 and not any_static:
             break
-        for n in range(9):
-            c = neighbour_cell(st, cx, cy, n)
+        for n in range(n_neighbour_cells(st)):
+            c = neighbour_cell(st, i, n)
             if c < 0:
                 continue
             k = st.head[c]
@@ -383,10 +454,9 @@ def load_at(st, y):
 
 
 @numba.njit(cache=True, inline="always")
-def kinetic_per_mass(st, i, vx, vy):
+def kinetic_per_mass(st, i, vx, vy, vz):
     """Translational plus rotational kinetic energy of grain i per unit mass."""
-    aw = st.a[i] * st.w[i]
-    return 0.5 * (vx * vx + vy * vy) + 0.5 * st.q * aw * aw
+    return 0.5 * (vx * vx + vy * vy + vz * vz) + 0.5 * st.q * rim_speed2(st, i)
 
 
 @numba.njit(cache=True, inline="always")
@@ -407,23 +477,25 @@ def pocket(st, j, now, with_marked):
     less, so the energy E - a.r can only fall): at the support's top for the
     support downstream, at the grain's own height for the one upstream, which
     errs on the side of a lower barrier (u_f grows with height)."""
+    if is3d(st):
+        return held_3d(st, j, now, with_marked)
     g = st.g
-    xj, yj, _, _ = pos_at(st, j, now)
+    xj, yj, zj, _, _, _ = pos_at(st, j, now)
     ax = load_at(st, yj)
     phi = math.atan2(g, -ax)  # the direction the supports must push
     best_l, best_r = 10.0, -10.0  # the contacts nearest the load on either side
     far_l, far_r = -10.0, 10.0    # and farthest from it
     kl, kr = -1, -1
-    for n in range(9):
-        c = neighbour_cell(st, st.cx[j], st.cy[j], n)
+    for n in range(n_neighbour_cells(st)):
+        c = neighbour_cell(st, j, n)
         if c < 0:
             continue
         k = st.head[c]
         while k >= 0:
             if k != j and is_support(st, k, with_marked):
-                xk, yk, _, _ = pos_at(st, k, now)
-                rx, ry = separation(st, j, k, xj, yj, xk, yk)
-                if math.sqrt(rx * rx + ry * ry) < st.a[j] + st.a[k] + CONTACT_GAP:
+                xk, yk, zk, _, _, _ = pos_at(st, k, now)
+                rx, ry, rz = separation(st, xj, yj, zj, xk, yk, zk)
+                if distance(rx, ry, rz) < st.a[j] + st.a[k] + CONTACT_GAP:
                     dphi = math.atan2(ry, rx) - phi
                     if dphi > math.pi:
                         dphi -= 2.0 * math.pi
@@ -445,12 +517,61 @@ def pocket(st, j, now, with_marked):
     barrier = INF
     for side in range(2):
         k = kl if side == 0 else kr
-        xk, yk, _, _ = pos_at(st, k, now)
-        rx, ry = separation(st, j, k, xj, yj, xk, yk)
+        xk, yk, zk, _, _, _ = pos_at(st, k, now)
+        rx, ry, rz = separation(st, xj, yj, zj, xk, yk, zk)
         sigma = st.a[j] + st.a[k]
         axk = load_at(st, yk + sigma) if rx < 0.0 else ax
         barrier = min(barrier, escape_energy(rx, ry, sigma, axk, g))
     return max(barrier, 0.0)
+
+
+@numba.njit(cache=True)
+def held_3d(st, j, now, with_marked):
+    """pocket in 3D: 0 when grain j's load lies in the cone of the contact
+    normals of its supports, else -1.  By Caratheodory's theorem a direction in
+    the cone of the normals is in the cone of three of them (or fewer, a case
+    of measure zero): each triple's coefficients come from Cramer's rule."""
+    g = st.g
+    xj, yj, zj, _, _, _ = pos_at(st, j, now)
+    ax = load_at(st, yj)
+    norm = math.sqrt(ax * ax + g * g)
+    dx, dy = -ax / norm, g / norm  # the direction the supports must push (dz = 0)
+    nrm = st.nrm
+    m = 0
+    for n in range(n_neighbour_cells(st)):
+        c = neighbour_cell(st, j, n)
+        if c < 0:
+            continue
+        k = st.head[c]
+        while k >= 0:
+            if k != j and is_support(st, k, with_marked) and m < nrm.shape[0]:
+                xk, yk, zk, _, _, _ = pos_at(st, k, now)
+                rx, ry, rz = separation(st, xj, yj, zj, xk, yk, zk)
+                dist = distance(rx, ry, rz)
+                if dist < st.a[j] + st.a[k] + CONTACT_GAP:
+                    nrm[m, 0], nrm[m, 1], nrm[m, 2] = rx / dist, ry / dist, rz / dist
+                    m += 1
+            k = st.nxt[k]
+    eps = -1e-12
+    for a in range(m):
+        for b in range(a + 1, m):
+            for e in range(b + 1, m):
+                # d = l_a n_a + l_b n_b + l_e n_e; Cramer's rule with triple
+                # products: det = a.(b x e), l_a = d.(b x e), l_b = a.(d x e),
+                # l_e = a.(b x d), all over det (d has no z component)
+                ax_, ay, az = nrm[a, 0], nrm[a, 1], nrm[a, 2]
+                bx, by, bz = nrm[b, 0], nrm[b, 1], nrm[b, 2]
+                ex, ey, ez = nrm[e, 0], nrm[e, 1], nrm[e, 2]
+                cx, cy, cz = by * ez - bz * ey, bz * ex - bx * ez, bx * ey - by * ex
+                det = ax_ * cx + ay * cy + az * cz
+                if abs(det) < 1e-12:
+                    continue
+                la = (dx * cx + dy * cy) / det
+                lb = (ax_ * dy * ez - ay * dx * ez + az * (dx * ey - dy * ex)) / det
+                le = (-ax_ * bz * dy + ay * bz * dx + az * (bx * dy - by * dx)) / det
+                if la >= eps and lb >= eps and le >= eps:
+                    return 0.0
+    return -1.0
 
 
 @numba.njit(cache=True)
@@ -480,7 +601,10 @@ def fall_asleep(st, i, now):
     st.asleep[i] = ASLEEP
     st.vx[i] = 0.0
     st.vy[i] = 0.0
+    st.vz[i] = 0.0
     st.w[i] = 0.0
+    st.wx[i] = 0.0
+    st.wy[i] = 0.0
     st.inv_m[i] = 0.0
     st.short[i] = 0
     st.count[i] += 1
@@ -492,8 +616,8 @@ def fall_asleep(st, i, now):
 
 @numba.njit(cache=True, inline="always")
 def touching(st, m, k):
-    rx, ry = separation(st, m, k, st.x[m], st.y[m], st.x[k], st.y[k])
-    return math.sqrt(rx * rx + ry * ry) < st.a[m] + st.a[k] + CONTACT_GAP
+    rx, ry, rz = separation(st, st.x[m], st.y[m], st.z[m], st.x[k], st.y[k], st.z[k])
+    return distance(rx, ry, rz) < st.a[m] + st.a[k] + CONTACT_GAP
 
 
 @numba.njit(cache=True)
@@ -512,13 +636,16 @@ def wake(st, j, now):
         st.t[k] = now
         st.vx[k] = 0.0
         st.vy[k] = 0.0
+        st.vz[k] = 0.0
         st.w[k] = 0.0
+        st.wx[k] = 0.0
+        st.wy[k] = 0.0
         st.count[k] += 1
         st.cnt[C_WAKE] += 1
         awake_add(st, k)
         predict(st, k, now)
-        for n in range(9):
-            c = neighbour_cell(st, st.cx[k], st.cy[k], n)
+        for n in range(n_neighbour_cells(st)):
+            c = neighbour_cell(st, k, n)
             if c < 0:
                 continue
             m = st.head[c]
@@ -542,14 +669,13 @@ def sleep_test(st, now):
     ntrap = 0
     for m in range(st.cnt[C_NAWAKE]):
         i = st.awake[m]
-        x, y, vx, vy = pos_at(st, i, now)
-        aw = st.a[i] * st.w[i]
-        if vx * vx + vy * vy <= vs2 and aw * aw <= vs2:
+        x, y, z, vx, vy, vz = pos_at(st, i, now)
+        if vx * vx + vy * vy + vz * vz <= vs2 and rim_speed2(st, i) <= vs2:
             st.mark[i] = 1
             cands[ncand] = i
             ncand += 1
         else:
-            st.energy[i] = kinetic_per_mass(st, i, vx, vy)
+            st.energy[i] = kinetic_per_mass(st, i, vx, vy, vz)
             trapped[ntrap] = i
             ntrap += 1
     again = True
@@ -605,20 +731,35 @@ def log_event(st, t, i, j, kind):
         st.cnt[C_LOGN] = n + 1
 
 
+@numba.njit(cache=True, inline="always")
+def outcome(st, i, j, inv_mj, nx, ny, nz, r, mu, beta0):
+    """The rough collision rule on i and j (kernels.collide in 2D, collide3d in
+    3D): (vxi, vyi, vzi, wxi, wyi, wi, vxj, vyj, vzj, wxj, wyj, wj, P_n); the
+    z velocity and the x, y spins are 0 in 2D."""
+    if is3d(st):
+        return collide3d(st.vx[i], st.vy[i], st.vz[i], st.wx[i], st.wy[i], st.w[i], st.a[i],
+                         st.inv_m[i], st.vx[j], st.vy[j], st.vz[j], st.wx[j], st.wy[j], st.w[j],
+                         st.a[j], inv_mj, nx, ny, nz, st.q, r, mu, beta0)[:13]
+    vxi, vyi, wi, vxj, vyj, wj, Pn, _ = collide(
+        st.vx[i], st.vy[i], st.w[i], st.a[i], st.inv_m[i],
+        st.vx[j], st.vy[j], st.w[j], st.a[j], inv_mj, nx, ny, st.q, r, mu, beta0)
+    return vxi, vyi, 0.0, 0.0, 0.0, wi, vxj, vyj, 0.0, 0.0, 0.0, wj, Pn
+
+
 @numba.njit(cache=True)
 def process_collision(st, i, j, now):
     advance(st, i, now)
     advance(st, j, now)
-    rx, ry = separation(st, i, j, st.x[i], st.y[i], st.x[j], st.y[j])
-    dist = math.sqrt(rx * rx + ry * ry)
+    rx, ry, rz = separation(st, st.x[i], st.y[i], st.z[i], st.x[j], st.y[j], st.z[j])
+    dist = distance(rx, ry, rz)
     sigma = st.a[i] + st.a[j]
     if dist < sigma - st.overlap_tol:
         st.cnt[C_STATUS] = ST_OVERLAP
         st.cnt[C_BAD_I] = i
         st.cnt[C_BAD_J] = j
         return
-    nx, ny = rx / dist, ry / dist
-    gn = (st.vx[i] - st.vx[j]) * nx + (st.vy[i] - st.vy[j]) * ny
+    nx, ny, nz = rx / dist, ry / dist, rz / dist
+    gn = (st.vx[i] - st.vx[j]) * nx + (st.vy[i] - st.vy[j]) * ny + (st.vz[i] - st.vz[j]) * nz
     r, mu, beta0 = st.r, st.mu, st.beta0
     dti = now - st.t_last[i]
     dtj = INF if is_static(st, j) else now - st.t_last[j]
@@ -632,22 +773,23 @@ def process_collision(st, i, j, now):
         st.cnt[C_SOFT] += 1
     if st.asleep[j] == ASLEEP:
         # would the hit give j, as a free grain, the speed or rim speed sleep_velocity?
-        out = collide(st.vx[i], st.vy[i], st.w[i], st.a[i], st.inv_m[i],
-                      0.0, 0.0, 0.0, st.a[j], 1.0 / st.m[j], nx, ny, st.q, r, mu, beta0)
+        # (asleep, j is at rest: its velocity and spin are zeros)
+        out = outcome(st, i, j, 1.0 / st.m[j], nx, ny, nz, r, mu, beta0)
         vs2 = st.v_sleep * st.v_sleep
-        aw = st.a[j] * out[5]
-        if (out[3] * out[3] + out[4] * out[4] >= vs2 or aw * aw >= vs2) and \
-                st.y[j] > st.fl[1] - st.wake_depth:
+        speed2 = out[6] * out[6] + out[7] * out[7] + out[8] * out[8]
+        rim2 = st.a[j] * st.a[j] * (out[9] * out[9] + out[10] * out[10] + out[11] * out[11])
+        if (speed2 >= vs2 or rim2 >= vs2) and st.y[j] > st.fl[1] - st.wake_depth:
             wake(st, j, now)
     static_j = is_static(st, j)
     # inelastic collapse: a dissipative collision within collapse_interval of the
     # grain's previous one; the bounce gaps (v^2/2g) there near round-off already
     bad = r < 1.0 and (dti < st.collapse or dtj < st.collapse)
     inv_mj = 0.0 if static_j else st.inv_m[j]
-    vxi, vyi, wi, vxj, vyj, wj, Pn, beta = collide(
-        st.vx[i], st.vy[i], st.w[i], st.a[i], st.inv_m[i],
-        st.vx[j], st.vy[j], st.w[j], st.a[j], inv_mj, nx, ny, st.q, r, mu, beta0)
+    vxi, vyi, vzi, wxi, wyi, wi, vxj, vyj, vzj, wxj, wyj, wj, Pn = outcome(
+        st, i, j, inv_mj, nx, ny, nz, r, mu, beta0)
     st.vx[i], st.vy[i], st.w[i] = vxi, vyi, wi
+    if is3d(st):
+        st.vz[i], st.wx[i], st.wy[i] = vzi, wxi, wyi
     st.acc[0] += dist * Pn
     st.t_last[i] = now
     st.count[i] += 1
@@ -656,6 +798,8 @@ def process_collision(st, i, j, now):
         st.cnt[C_STATIC] += 1
     else:
         st.vx[j], st.vy[j], st.w[j] = vxj, vyj, wj
+        if is3d(st):
+            st.vz[j], st.wx[j], st.wy[j] = vzj, wxj, wyj
         st.t_last[j] = now
         st.count[j] += 1
         st.short[j] = st.short[j] + 1 if dtj < st.collapse else 0
@@ -670,7 +814,7 @@ def process_collision(st, i, j, now):
         # (Newton's cradle, finite); past STALL_COLLISIONS in a row the clock has
         # stalled, which is a collapse too
         vs = st.v_sleep
-        if st.g > 0.0 and static_j and vxi * vxi + vyi * vyi <= vs * vs:
+        if st.g > 0.0 and static_j and vxi * vxi + vyi * vyi + vzi * vzi <= vs * vs:
             fall_asleep(st, i, now)
             return
         if st.short[i] >= STALL_COLLISIONS:
@@ -691,7 +835,7 @@ def process_collision(st, i, j, now):
 @numba.njit(cache=True)
 def process_cell(st, i, d, now):
     advance(st, i, now)
-    cx, cy = st.cx[i], st.cy[i]
+    cx, cy, cz = st.cx[i], st.cy[i], st.cz[i]
     cell_remove(st, i)
     if d == 1:
         cx += 1
@@ -708,12 +852,22 @@ def process_cell(st, i, d, now):
         if cy == st.ncy:
             cy = 0
             st.y[i] -= st.H
-    else:
+    elif d == 2:
         cy -= 1
         if cy < 0:
             cy = st.ncy - 1
             st.y[i] += st.H
-    cell_insert(st, i, cx, cy)
+    elif d == 5:
+        cz += 1
+        if cz == st.ncz:
+            cz = 0
+            st.z[i] -= st.D
+    else:
+        cz -= 1
+        if cz < 0:
+            cz = st.ncz - 1
+            st.z[i] += st.D
+    cell_insert(st, i, cx, cy, cz)
     st.cnt[C_CELL] += 1
     predict(st, i, now)
 
@@ -764,7 +918,7 @@ def drag_and_sleep(st, now, dt, apply_drag):
     if apply_drag:
         for m in range(st.cnt[C_NAWAKE]):
             i = st.awake[m]
-            x, y, vx, vy = pos_at(st, i, now)
+            x, y, z, vx, vy, vz = pos_at(st, i, now)
             u = st.u_star * profile_value(y - st.fl[0], st.profile, st.kappa, st.h0, st.delta)
             vnew = relax_velocity(vx, u, dt, st.tau, st.drag_law)
             if vnew != vx:
@@ -811,17 +965,17 @@ def find_overlaps(st, tol, now):
     fi, fj = -1, -1
     worst = 0.0
     for i in range(len(st.x)):
-        xi, yi, _, _ = pos_at(st, i, now)
-        for n in range(9):
-            c = neighbour_cell(st, st.cx[i], st.cy[i], n)
+        xi, yi, zi, _, _, _ = pos_at(st, i, now)
+        for n in range(n_neighbour_cells(st)):
+            c = neighbour_cell(st, i, n)
             if c < 0:
                 continue
             k = st.head[c]
             while k >= 0:
                 if k > i:
-                    xk, yk, _, _ = pos_at(st, k, now)
-                    rx, ry = separation(st, i, k, xi, yi, xk, yk)
-                    ov = st.a[i] + st.a[k] - math.sqrt(rx * rx + ry * ry)
+                    xk, yk, zk, _, _, _ = pos_at(st, k, now)
+                    rx, ry, rz = separation(st, xi, yi, zi, xk, yk, zk)
+                    ov = st.a[i] + st.a[k] - distance(rx, ry, rz)
                     if ov > tol:
                         count += 1
                         if ov > worst:
@@ -832,23 +986,25 @@ def find_overlaps(st, tol, now):
 
 @numba.njit(cache=True)
 def state_at(st, t):
-    """(x, y, vx, vy) of every grain at time t."""
+    """(x, y, z, vx, vy, vz) of every grain at time t (z, vz zeros in 2D)."""
     n = len(st.x)
     x = np.empty(n)
     y = np.empty(n)
+    z = np.empty(n)
     vx = np.empty(n)
     vy = np.empty(n)
+    vz = np.empty(n)
     for i in range(n):
-        x[i], y[i], vx[i], vy[i] = pos_at(st, i, t)
-    return x, y, vx, vy
+        x[i], y[i], z[i], vx[i], vy[i], vz[i] = pos_at(st, i, t)
+    return x, y, z, vx, vy, vz
 
 
 @numba.njit(cache=True)
 def start(st):
     """Cells, the awake list and every mobile grain's first event."""
     for i in range(len(st.x)):
-        cx, cy = cell_of(st, st.x[i], st.y[i])
-        cell_insert(st, i, cx, cy)
+        cx, cy, cz = cell_of(st, st.x[i], st.y[i], st.z[i])
+        cell_insert(st, i, cx, cy, cz)
         st.awake_pos[i] = -1
         if st.fixed[i] == 0 and st.asleep[i] == AWAKE:
             awake_add(st, i)

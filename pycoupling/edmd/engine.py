@@ -67,15 +67,24 @@ class Simulation:
             y = bed.y.min() + (bed.y - bed.y.min()) * (1.0 + BED_LIFT)
         else:
             y = np.array(bed.y, float)
+        three = scene.is_3d
+        if three != (bed.z is not None):
+            raise RefusedError(f"a {bed.dimensions}D bed for a {scene.dimensions}D scene")
+        z = np.mod(bed.z, scene.depth) if three else np.zeros(n)
         mobile = ~bed.fixed
+        vz = np.zeros(n)
         if velocities is not None:
-            vx, vy = (np.array(v, float) for v in velocities)
+            vx, vy = (np.array(v, float) for v in velocities[:2])
+            if three:
+                vz = np.array(velocities[2], float)
         elif scene.is_gas and scene.edmd.temperature > 0:
-            vx, vy = _maxwell(mass, mobile, scene.edmd.temperature, scene.run.seed)
+            vx, vy, vz = _maxwell(mass, mobile, scene.edmd.temperature, scene.run.seed,
+                                  scene.dimensions)
         else:
             vx, vy = np.zeros(n), np.zeros(n)
         vx[bed.fixed] = 0.0
         vy[bed.fixed] = 0.0
+        vz[bed.fixed] = 0.0
         self.mobile = mobile
         self.width = bed.width
         if y_surface is None:
@@ -105,8 +114,17 @@ class Simulation:
                 top = min(top, scene.box.lid)
             ncy = max(1, int((top - ymin) // cell))
             csy = (top - ymin) / ncy
+        D = scene.depth
+        ncz, csz = 1, 1.0
+        if three:
+            ncz = int(D // cell)
+            if ncz < 3:
+                raise RefusedError(f"box.depth = {D} is too thin for the cell list: "
+                                   f"at least 3 cells of {cell:.3g} d are needed")
+            csz = D / ncz
         e, fl = scene.edmd, scene.fluid
         params = dict(
+            dims=(0.0,) * scene.dimensions, D=float(D), csz=float(csz), ncz=ncz,
             L=float(L), H=float(H) if math.isfinite(H) else 0.0, g=float(scene.box.gravity),
             r=float(g.restitution), mu=float(g.friction), beta0=float(g.beta0),
             q=float(scene.inertia_factor), tc=float(e.tc), elastic_speed=float(e.elastic_speed),
@@ -120,13 +138,14 @@ class Simulation:
             h0=float(fl.h0), delta=float(fl.delta), tau=float(fl.tau), overlap_tol=1e-8)
         arrays = {name: np.zeros(n) for name in c.GRAIN_FLOATS}
         arrays.update({name: np.zeros(n, np.int64) for name in c.GRAIN_INTS})
-        arrays.update(x=x, y=y, vx=vx, vy=vy, a=a, m=mass, inv_m=np.where(bed.fixed, 0.0, 1.0 / mass),
+        arrays.update(x=x, y=y, z=z, vx=vx, vy=vy, vz=vz, a=a, m=mass, inv_m=np.where(bed.fixed, 0.0, 1.0 / mass),
                       t_last=np.full(n, -1e300), ev_t=np.full(n, INF),
                       fixed=bed.fixed.astype(np.int64), nxt=np.full(n, -1, np.int64),
                       prv=np.full(n, -1, np.int64), awake_pos=np.full(n, -1, np.int64),
                       ev_partner=np.full(n, -1, np.int64), heap=np.arange(n, dtype=np.int64),
                       hpos=np.arange(n, dtype=np.int64), awake=np.zeros(n, np.int64),
-                      work=np.zeros(2 * n, np.int64), head=np.full(ncx * ncy, -1, np.int64),
+                      work=np.zeros(2 * n, np.int64),
+                      head=np.full(ncx * ncy * ncz, -1, np.int64), nrm=np.zeros((32, 3)),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
                       log=np.zeros((max(log_events, 1), 4)),
                       fl=np.array([float(y_surface), float(y_surface)]))
@@ -182,7 +201,8 @@ class Simulation:
         sim.mobile = mobile
         sim.width = meta["width"]
         sim.y_surface = meta["y_surface"]
-        sim._assemble(arrays, meta["params"], time=meta["time"], k_drag=meta["k_drag"])
+        params = dict(meta["params"], dims=tuple(meta["params"]["dims"]))  # JSON made it a list
+        sim._assemble(arrays, params, time=meta["time"], k_drag=meta["k_drag"])
         return sim
 
     # -- advancing ------------------------------------------------------------
@@ -232,8 +252,9 @@ class Simulation:
                            "(a numerical failure of the event-driven engine)")
 
     # -- measuring --------------------------------------------------------------
-    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(x, y, vx, vy) of every grain at the current time."""
+    def state(self) -> tuple[np.ndarray, ...]:
+        """(x, y, z, vx, vy, vz) of every grain at the current time (z and vz
+        zeros in 2D)."""
         return c.state_at(self.st, self.time)
 
     @property
@@ -242,19 +263,31 @@ class Simulation:
         return self.arr.w.copy()
 
     @property
+    def spin_vector(self) -> np.ndarray:
+        """(omega_x, omega_y, omega_z) of every grain, (n, 3); x and y zeros in 2D."""
+        return np.column_stack([self.arr.wx, self.arr.wy, self.arr.w])
+
+    @property
+    def area(self) -> float:
+        """The bed's horizontal extent the flux is taken per: L in 2D (per d of
+        slab), L times the span in 3D."""
+        return self.width * (self.scene.depth if self.scene.is_3d else 1.0)
+
+    @property
     def asleep(self) -> np.ndarray:
         return self.arr.asleep != c.AWAKE
 
     def measure(self) -> dict:
-        x, y, vx, vy = self.state()
+        x, y, z, vx, vy, vz = self.state()
         st, mob = self.arr, self.mobile
         m = st.m
         q = self.scene.inertia_factor
+        w2 = st.w ** 2 + st.wx ** 2 + st.wy ** 2
         return {"t": self.time,
-                "flux": float(np.sum(m[mob] * vx[mob]) / self.width),
-                "kinetic_energy": float(0.5 * np.sum(m[mob] * (vx[mob] ** 2 + vy[mob] ** 2))),
-                "rotational_energy": float(0.5 * np.sum(q * m[mob] * st.a[mob] ** 2
-                                                        * st.w[mob] ** 2)),
+                "flux": float(np.sum(m[mob] * vx[mob]) / self.area),
+                "kinetic_energy": float(0.5 * np.sum(m[mob] * (vx[mob] ** 2 + vy[mob] ** 2
+                                                               + vz[mob] ** 2))),
+                "rotational_energy": float(0.5 * np.sum(q * m[mob] * st.a[mob] ** 2 * w2[mob])),
                 "pair_collisions": int(st.cnt[c.C_PAIR]),
                 "static_collisions": int(st.cnt[c.C_STATIC]),
                 "asleep": int(np.count_nonzero(self.asleep)),
@@ -268,7 +301,7 @@ class Simulation:
             raise OverlapError(f"{count} pairs of grains overlap at t = {self.time:.6g} t0, "
                                f"the worst ({i}, {j}) by {worst:.3g} d")
         if not self.scene.box.periodic_y and np.any(~self.mobile):
-            x, y, vx, vy = self.state()
+            y = self.state()[1]
             low = float(self.arr.y[~self.mobile].min()) - 2.0
             lost = np.nonzero(self.mobile & (y < low))[0]
             if len(lost):
@@ -278,13 +311,13 @@ class Simulation:
     def remeasure_bed_surface(self, fluid: bool) -> None:
         """The bed surface as it is now: for edmd.wake_depth, and with fluid
         for the fluid profile's y_s too."""
-        x, y, vx, vy = self.state()
+        y = self.state()[1]
         self.arr.fl[1] = bed_surface_height(y, 2 * self.arr.a, self.width)
         if fluid:
             self.arr.fl[0] = self.arr.fl[1]
 
     def snapshot(self) -> Snapshot:
-        x, y, vx, vy = self.state()
+        x, y, z, vx, vy, vz = self.state()
         return Snapshot(self.time, x, y, vx, vy, self.spin, 2 * self.arr.a,
                         ~self.mobile, self.asleep)
 
@@ -302,17 +335,19 @@ class Simulation:
                 "drag_updates": int(C[c.C_DRAG])}
 
 
-def _maxwell(mass, mobile, kT, seed):
-    """Velocities of a 2D gas at temperature kT with zero total momentum."""
+def _maxwell(mass, mobile, kT, seed, dims=2):
+    """Velocities (vx, vy, vz) of a gas at temperature kT with zero total
+    momentum, exactly E = (dims/2) N kT; vz zeros in 2D."""
     rng = np.random.default_rng(seed)
     n = len(mass)
-    v = rng.normal(size=(n, 2)) * np.sqrt(kT / mass)[:, None]
+    v = rng.normal(size=(n, dims)) * np.sqrt(kT / mass)[:, None]
     v[~mobile] = 0.0
     m = mass[mobile]
     v[mobile] -= (m[:, None] * v[mobile]).sum(0) / m.sum()
     e = 0.5 * np.sum(m[:, None] * v[mobile] ** 2)
-    v[mobile] *= math.sqrt(kT * np.count_nonzero(mobile) / e)  # exactly E = N kT in 2D
-    return v[:, 0].copy(), v[:, 1].copy()
+    v[mobile] *= math.sqrt(0.5 * dims * kT * np.count_nonzero(mobile) / e)
+    vz = v[:, 2].copy() if dims == 3 else np.zeros(n)
+    return v[:, 0].copy(), v[:, 1].copy(), vz
 
 
 def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path | None = None,
@@ -402,21 +437,28 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
 
 def _gas_summary(scene: Scene, sim: Simulation, frame: pd.DataFrame) -> dict:
     """Equation of state from the collision virial over the second half:
-    P A = N k T + (1 / (2 dt)) sum_collisions sigma P_n   (2D hard disks)."""
+    P V = N k T + (1 / (D dt)) sum_collisions sigma P_n, in D = 2 or 3
+    dimensions (V the area in 2D), with k T = 2 E / (D N)."""
     from analysis.stats import blocking_error
 
+    dims = scene.dimensions
     n = int(np.count_nonzero(sim.mobile))
     half = frame[frame["t"] >= 0.5 * frame["t"].iloc[-1]]
-    kT_series = half["kinetic_energy"].to_numpy() / n  # 2D: E = N k T
+    kT_series = 2.0 * half["kinetic_energy"].to_numpy() / (dims * n)
     dt = np.diff(half["t"].to_numpy())
     dvir = np.diff(half["virial"].to_numpy())
     kT_mid = 0.5 * (kT_series[1:] + kT_series[:-1])
-    z = 1.0 + dvir / (2.0 * dt * n * kT_mid)
+    z = 1.0 + dvir / (dims * dt * n * kT_mid)
     z_mean, z_err, _ = blocking_error(z)
-    area = sim.width * scene.height
-    phi = float(np.sum(np.pi * sim.arr.a[sim.mobile] ** 2) / area)
     pairs = sim.arr.cnt[c.C_PAIR]
-    return {"area_fraction": phi, "kinetic_temperature": float(np.mean(kT_series)),
-            "kinetic_temperature_definition": "k T = E_translational / N (2 degrees of freedom)",
+    a = sim.arr.a[sim.mobile]
+    if dims == 3:
+        fraction = {"volume_fraction": float(np.sum(4.0 / 3.0 * np.pi * a ** 3)
+                                             / (sim.width * scene.height * scene.depth))}
+    else:
+        fraction = {"area_fraction": float(np.sum(np.pi * a ** 2) / (sim.width * scene.height))}
+    return {**fraction, "kinetic_temperature": float(np.mean(kT_series)),
+            "kinetic_temperature_definition":
+                f"k T = 2 E_translational / ({dims} N) ({dims} degrees of freedom)",
             "compressibility_Z": z_mean, "compressibility_Z_err": z_err,
             "collisions_per_grain_per_time": float(2.0 * pairs / (n * sim.time))}
