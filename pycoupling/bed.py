@@ -1,8 +1,9 @@
 """Initial grains: the rough bottom, the deposited bed, a random gas, bed files.
 
-A bed is a ``Bed`` of arrays (x, y, diameter, fixed) in units of d.  Both
-engines start from the same bed: the event-driven engine directly, LIGGGHTS
-through ``read_data`` of the same positions (pycoupling.liggghts).
+A bed is a ``Bed`` of arrays (x, y, diameter, fixed) in units of d, and z in
+3D (box.dimensions = 3: the span, periodic, of depth D).  Both engines start
+from the same bed: the event-driven engine directly, LIGGGHTS through
+``read_data`` of the same positions (pycoupling.liggghts).
 
 Sequential deposition (MODEL.md): each grain falls at a random x until it
 touches the pile, then rolls down over the grain it touches, keeping contact,
@@ -11,6 +12,11 @@ rolls past the side of its support and falls again.  The deposition runs in
 chunks of grains, with a progress bar when asked; a bed whose deposition would
 outlast the run's whole wall-clock budget is refused before it starts
 (``check_deposition_time``, with the estimate).
+
+In 3D the bottom is a rough layer of fixed spheres and the grains fall at a
+random (x, z) until three grains hold them (pycoupling.deposit3d); a 3D gas
+is placed at random in a periodic cube.  The draws come in the same order as
+in 2D: the diameters first, then the bottom heights and the drops.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from . import deposit3d
 from .scene import ResourceError, Scene, SceneError, bidisperse_diameters, grain_count
 
 #: cost of the sequential deposition on one core, measured on this project's
@@ -30,6 +37,12 @@ from .scene import ResourceError, Scene, SceneError, bidisperse_diameters, grain
 #: column (each falling grain scans the grains of its columns); rounded up
 DEPOSITION_S_PER_GRAIN = 3e-6
 DEPOSITION_S_PER_COLUMN_PAIR = 4e-8
+#: the same for 3D deposition (pycoupling.deposit3d), measured on the same machine
+#: (2026-12) from 2,000 to 60,000 grains in boxes 5 x 5 d to 60 x 60 d: about
+#: 20 us per grain plus 0.55 us per pair of grains that share a column of the
+#: x-z grid (each fall scans the grains of the columns it crosses); rounded up
+DEPOSITION_3D_S_PER_GRAIN = 3e-5
+DEPOSITION_3D_S_PER_COLUMN_PAIR = 7e-7
 #: grains deposited per call of the compiled kernel (the progress bar's step)
 DEPOSITION_CHUNK = 2000
 
@@ -90,12 +103,16 @@ def deposition_seconds(scene: Scene) -> float:
     """Estimated wall time of the scene's sequential deposition (0 for other
     bed methods): DEPOSITION_S_PER_GRAIN n + DEPOSITION_S_PER_COLUMN_PAIR
     n^2 / columns, with n the grains (bottom row included) and as many columns
-    as the box holds grains side by side."""
+    as the box holds grains side by side; in 3D the DEPOSITION_3D_ constants
+    and the columns of the x-z grid, (L / d_max) (D / d_max)."""
     if scene.bed.method != "deposition":
         return 0.0
     n = grain_count(scene)
     d_max = max(scene.grains.largest_diameter, scene.bottom.diameter)
     columns = max(1, int(scene.width / d_max))
+    if scene.is_3d:
+        columns *= max(1, int(scene.depth / d_max))
+        return DEPOSITION_3D_S_PER_GRAIN * n + DEPOSITION_3D_S_PER_COLUMN_PAIR * n * n / columns
     return DEPOSITION_S_PER_GRAIN * n + DEPOSITION_S_PER_COLUMN_PAIR * n * n / columns
 
 
@@ -104,8 +121,11 @@ def check_deposition_time(scene: Scene) -> None:
     wall-clock budget, run.wall_time_limit, with the estimate."""
     estimate = deposition_seconds(scene)
     if estimate > scene.run.wall_time_limit:
+        box = f"box.width = {scene.width:g} d"
+        if scene.is_3d:
+            box += f" and box.depth = {scene.depth:g} d"
         raise ResourceError(
-            f"bed.n_grains = {scene.bed.n_grains} in box.width = {scene.width:g} d: depositing "
+            f"bed.n_grains = {scene.bed.n_grains} in {box}: depositing "
             f"the bed would take about {_duration(estimate)} (estimated), longer than "
             f"run.wall_time_limit = {scene.run.wall_time_limit:g} s: use a wider box or fewer "
             "grains")
@@ -128,16 +148,16 @@ def build_bed(scene: Scene, progress: bool = False) -> Bed:
     rng = np.random.default_rng(scene.bed.seed)
     if scene.bed.method == "file":
         bed = read_bed(scene.bed.file)
-        check_bed(bed, scene)
+        check_bed(bed, scene, scene.bed.file)
         return bed
     d = sample_diameters(scene, scene.bed.n_grains, rng)
+    if scene.is_3d:
+        return _build_bed_3d(scene, d, rng)
     if scene.bed.method == "random":
         L = scene.width
         x, y = _random_placement(d, L, L, rng.integers(2 ** 31))
         return Bed(x, y, d, np.zeros(len(d), bool), L)
-    if not scene.bottom.enabled:
-        raise SceneError("bottom.enabled = false is not allowed with bed.method = "
-                         "'deposition': grains are deposited onto the fixed bottom row")
+    _require_bottom(scene)
     bx, by, bd = bottom_row(scene, rng)
     drop_x = rng.uniform(0.0, scene.width, len(d))
     side = rng.choice(np.array([-1.0, 1.0]), len(d))
@@ -145,6 +165,27 @@ def build_bed(scene: Scene, progress: bool = False) -> Bed:
     nb = len(bx)
     return Bed(np.concatenate([bx, x]), np.concatenate([by, y]), np.concatenate([bd, d]),
                np.concatenate([np.ones(nb, bool), np.zeros(len(d), bool)]), scene.width)
+
+
+def _require_bottom(scene: Scene) -> None:
+    if not scene.bottom.enabled:
+        raise SceneError("bottom.enabled = false is not allowed with bed.method = "
+                         "'deposition': grains are deposited onto the fixed bottom row")
+
+
+def _build_bed_3d(scene: Scene, d: np.ndarray, rng: np.random.Generator) -> Bed:
+    """A 3D bed from the diameters d: a gas placed at random in the periodic
+    cube of side scene.width, or grains deposited onto the rough bottom layer
+    (pycoupling.deposit3d.deposit_bed, which draws the bottom heights, then
+    the drops from rng)."""
+    L, D = scene.width, scene.depth
+    if scene.bed.method == "random":
+        x, y, z = _random_placement_3d(d, L, rng.integers(2 ** 31))
+        return Bed(x, y, d, np.zeros(len(d), bool), L, z, D)
+    _require_bottom(scene)
+    x, y, z, diameter, fixed = deposit3d.deposit_bed(d, L, D, scene.bottom.diameter,
+                                                     scene.bottom.roughness, rng)
+    return Bed(x, y, diameter, fixed, L, z, D)
 
 
 @numba.njit(cache=True)
@@ -374,8 +415,75 @@ def _random_placement(d, Lx, Ly, seed):
     return x, y
 
 
+@numba.njit(cache=True)
+def _random_placement_3d(d, L, seed):
+    """Random sequential placement without overlap in a periodic cube of side L
+    (x, y and z periodic): each grain is tried at uniform random centres until
+    it overlaps no grain placed before it.  Cells of at least the largest
+    diameter, so that contacts lie in the 27 neighbouring cells."""
+    np.random.seed(seed)
+    n = len(d)
+    x = np.empty(n)
+    y = np.empty(n)
+    z = np.empty(n)
+    nc = max(1, int(L / np.max(d)))
+    cap = 16
+    cells = -np.ones((nc, nc, nc, cap), np.int64)
+    count = np.zeros((nc, nc, nc), np.int64)
+    for i in range(n):
+        for _attempt in range(1000000):
+            xi = np.random.random() * L
+            yi = np.random.random() * L
+            zi = np.random.random() * L
+            cx = int(xi / L * nc) % nc
+            cy = int(yi / L * nc) % nc
+            cz = int(zi / L * nc) % nc
+            ok = True
+            for ddx in range(-1, 2):
+                for ddy in range(-1, 2):
+                    for ddz in range(-1, 2):
+                        c1 = (cx + ddx) % nc
+                        c2 = (cy + ddy) % nc
+                        c3 = (cz + ddz) % nc
+                        for m in range(count[c1, c2, c3]):
+                            k = cells[c1, c2, c3, m]
+                            dx = xi - x[k]
+                            dx -= L * np.floor(dx / L + 0.5)
+                            dy = yi - y[k]
+                            dy -= L * np.floor(dy / L + 0.5)
+                            dz = zi - z[k]
+                            dz -= L * np.floor(dz / L + 0.5)
+                            s = 0.5 * (d[i] + d[k])
+                            if dx * dx + dy * dy + dz * dz < s * s * (1.0 + 1e-9):
+                                ok = False
+                                break
+                        if not ok:
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if ok:
+                break
+        else:
+            raise RuntimeError("random placement: no room left; lower bed.volume_fraction")
+        if count[cx, cy, cz] == cap:
+            raise RuntimeError("random placement: a cell overflowed")
+        x[i] = xi
+        y[i] = yi
+        z[i] = zi
+        cells[cx, cy, cz, count[cx, cy, cz]] = i
+        count[cx, cy, cz] += 1
+    return x, y, z
+
+
 def overlaps(bed: Bed, tolerance: float = 1e-9, height: float = math.inf) -> list[tuple[int, int, float]]:
-    """Pairs (i, j, overlap) that overlap by more than tolerance d."""
+    """Pairs (i, j, overlap) that overlap by more than tolerance d; y is
+    periodic with period `height` when it is finite.  A 3D bed is measured in
+    3D (pycoupling.deposit3d.overlaps, z periodic with the bed's depth)."""
+    if bed.dimensions == 3:
+        return deposit3d.overlaps(bed.x, bed.y, bed.z, bed.diameter, bed.width, bed.depth,
+                                  tolerance, height)
     out = []
     L = bed.width
     order = np.argsort(bed.x)
@@ -406,19 +514,42 @@ def overlaps(bed: Bed, tolerance: float = 1e-9, height: float = math.inf) -> lis
     return out
 
 
-def check_bed(bed: Bed, scene: Scene) -> None:
-    """A bed given to a scene must fit it: sizes, box and no overlaps."""
+def check_bed(bed: Bed, scene: Scene, source: str | Path | None = None) -> None:
+    """A bed given to a scene must fit it: its dimensions (a z column exactly
+    in 3D), sizes, box and no overlaps.  source: the bed file, named in the
+    messages."""
+    where = "bed" if source is None else f"bed file {str(source)!r}"
+    if bed.dimensions != scene.dimensions:
+        if scene.is_3d:
+            raise SceneError(f"{where} is a 2D bed (no z column) and box.dimensions = 3 is not "
+                             f"allowed with it: a 3D scene needs a 3D bed file (columns "
+                             f"{BED_HEADER_3D}, the depth in its first line)")
+        raise SceneError(f"{where} is a 3D bed (a z column, depth = {bed.depth:g} d) and "
+                         f"box.dimensions = 2 is not allowed with it: a 2D scene needs a 2D bed "
+                         f"file (columns {BED_HEADER}); set box.dimensions = 3 and box.depth")
     if np.any(bed.diameter <= 0):
         k = int(np.argmin(bed.diameter))
-        raise SceneError(f"bed grain {k}: diameter = {bed.diameter[k]} is not allowed: > 0")
+        raise SceneError(f"{where} grain {k}: diameter = {bed.diameter[k]} is not allowed: > 0")
     if abs(bed.width - scene.width) > 1e-9:
-        raise SceneError(f"bed width = {bed.width} does not match box.width = {scene.width}")
+        raise SceneError(f"{where} width = {bed.width} does not match box.width = {scene.width}")
     if np.any((bed.x < 0) | (bed.x >= bed.width)):
-        raise SceneError(f"bed grains lie outside [0, {bed.width}) in x")
+        raise SceneError(f"{where} grains lie outside [0, {bed.width}) in x")
+    if bed.dimensions == 3:
+        if abs(bed.depth - scene.depth) > 1e-9:
+            raise SceneError(f"{where} depth = {bed.depth} does not match box.depth = "
+                             f"{scene.depth}")
+        if np.any((bed.z < 0) | (bed.z >= bed.depth)):
+            raise SceneError(f"{where} grains lie outside [0, {bed.depth}) in z")
+        largest = float(np.max(bed.diameter))
+        if bed.depth < 4 * largest:
+            raise SceneError(f"box.depth = {bed.depth:g} is not allowed with {where}: at least "
+                             f"four times its largest grain ({4 * largest:g} d)")
+    if scene.box.periodic_y and np.any((bed.y < 0) | (bed.y >= scene.height)):
+        raise SceneError(f"{where} grains lie outside [0, {scene.height}) in y")
     ov = overlaps(bed, 1e-9, scene.height if scene.box.periodic_y else math.inf)
     if ov:
         i, j, o = ov[0]
-        raise SceneError(f"bed grains {i} and {j} overlap by {o:.3g} d "
+        raise SceneError(f"{where} grains {i} and {j} overlap by {o:.3g} d "
                          f"({len(ov)} overlapping pairs): allowed is at most 1e-9 d")
 
 
@@ -426,9 +557,12 @@ BED_MARGIN = 2.0  # grains whose bottom lies within 2 mean diameters above h_1 a
 
 
 def bed_surface_height(y: np.ndarray, diameter: np.ndarray, width: float,
-                       resolution: float = 0.02) -> float:
+                       resolution: float = 0.02, depth: float | None = None) -> float:
     """y_s: where the horizontally averaged solid fraction falls to half its
-    bulk value (MODEL.md), in d.
+    bulk value (MODEL.md), in d.  In 2D (depth None) the solid fraction at a
+    height is the fraction of the line covered by disks; in 3D (depth the
+    span D) the fraction of the plane covered by spheres
+    (``sphere_fraction_profile``); the rule below is the same.
 
     Order of the computation:
 
@@ -458,11 +592,17 @@ def bed_surface_height(y: np.ndarray, diameter: np.ndarray, width: float,
     """
     y = np.asarray(y, float)
     a = 0.5 * np.asarray(diameter, float)
+    if depth is None:
+        def profile(yy, aa, hh):
+            return solid_fraction_profile(yy, aa, width, hh)
+    else:
+        def profile(yy, aa, hh):
+            return sphere_fraction_profile(yy, aa, width * depth, hh)
     d_mean = 2.0 * float(np.mean(a))
     bottom = float(np.min(y - a))
     top = float(np.max(y + a))
     heights = np.arange(bottom, top + resolution, resolution)
-    phi = solid_fraction_profile(y, a, width, heights)
+    phi = profile(y, a, heights)
     window = max(1, int(round(d_mean / resolution)))
     smooth = np.convolve(phi, np.ones(window) / window, mode="same")
     dense = smooth >= 0.75 * float(smooth.max())
@@ -473,7 +613,7 @@ def bed_surface_height(y: np.ndarray, diameter: np.ndarray, width: float,
     bed = (y - a) <= h1 + BED_MARGIN * d_mean
     top = float(np.max(y[bed] + a[bed]))
     heights = np.arange(bottom, top + resolution, resolution)
-    phi = solid_fraction_profile(y[bed], a[bed], width, heights)
+    phi = profile(y[bed], a[bed], heights)
     lower = (heights > bottom + 0.25 * (top - bottom)) & (heights < bottom + 0.5 * (top - bottom))
     bulk = float(np.median(phi[lower])) if np.any(lower) else float(np.max(phi))
     above = np.nonzero(phi >= 0.5 * bulk)[0]
@@ -497,23 +637,52 @@ def solid_fraction_profile(y, a, width, heights):
     return phi / width
 
 
+@numba.njit(cache=True)
+def sphere_fraction_profile(y, a, area, heights):
+    """Fraction of the horizontal plane at each height covered by spheres: the
+    cross-sections pi (a^2 - u^2) at a distance u from each centre, over the
+    box's area L D."""
+    phi = np.zeros(len(heights))
+    h0 = heights[0]
+    dh = heights[1] - heights[0] if len(heights) > 1 else 1.0
+    for i in range(len(y)):
+        k0 = max(0, int(math.ceil((y[i] - a[i] - h0) / dh)))
+        k1 = min(len(heights) - 1, int(math.floor((y[i] + a[i] - h0) / dh)))
+        for k in range(k0, k1 + 1):
+            u = heights[k] - y[i]
+            c = a[i] * a[i] - u * u
+            if c > 0:
+                phi[k] += math.pi * c
+    return phi / area
+
+
 # -- bed files ---------------------------------------------------------------
 BED_HEADER = "x,y,diameter,fixed"
+BED_HEADER_3D = "x,y,z,diameter,fixed"
 
 
 def write_bed(bed: Bed, path: str | Path) -> Path:
-    """Write a bed CSV atomically; the width goes in a comment line."""
+    """Write a bed CSV atomically; the width (and in 3D the depth) go in a
+    comment line.  Numbers are written with repr: reading gives them back
+    exactly."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w") as f:
-        f.write(f"# width={bed.width!r}\n{BED_HEADER}\n")
-        for x, y, d, fx in zip(bed.x, bed.y, bed.diameter, bed.fixed):
-            f.write(f"{float(x)!r},{float(y)!r},{float(d)!r},{int(fx)}\n")
+        if bed.dimensions == 3:
+            f.write(f"# width={float(bed.width)!r} depth={float(bed.depth)!r}\n{BED_HEADER_3D}\n")
+            for x, y, z, d, fx in zip(bed.x, bed.y, bed.z, bed.diameter, bed.fixed):
+                f.write(f"{float(x)!r},{float(y)!r},{float(z)!r},{float(d)!r},{int(fx)}\n")
+        else:
+            f.write(f"# width={bed.width!r}\n{BED_HEADER}\n")
+            for x, y, d, fx in zip(bed.x, bed.y, bed.diameter, bed.fixed):
+                f.write(f"{float(x)!r},{float(y)!r},{float(d)!r},{int(fx)}\n")
     os.replace(tmp, path)
     return path
 
 
 def read_bed(path: str | Path) -> Bed:
+    """A bed file written by write_bed: 2D (columns BED_HEADER, '# width=L')
+    or 3D (columns BED_HEADER_3D, '# width=L depth=D')."""
     path = Path(path)
     try:
         with open(path) as f:
@@ -522,15 +691,26 @@ def read_bed(path: str | Path) -> Bed:
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"bed.file = {str(path)!r} cannot be read: "
                          f"{getattr(exc, 'strerror', None) or exc}") from None
-    if not first.startswith("# width=") or header != BED_HEADER:
-        raise SceneError(f"bed.file = {str(path)!r} is not a bed file (expected '# width=...' "
-                         f"and the header {BED_HEADER!r})")
+    not_bed = (f"bed.file = {str(path)!r} is not a bed file (expected '# width=...' and the "
+               f"header {BED_HEADER!r}, or '# width=... depth=...' and {BED_HEADER_3D!r})")
+    if not first.startswith("# width=") or header not in (BED_HEADER, BED_HEADER_3D):
+        raise SceneError(not_bed)
+    three = header == BED_HEADER_3D
     try:
-        width = float(first.split("=", 1)[1])
+        sizes = dict(item.split("=", 1) for item in first[1:].split())
+        width = float(sizes.pop("width"))
+        depth = float(sizes.pop("depth")) if three else None
+        if sizes:
+            raise ValueError(f"unknown entries {', '.join(sizes)} in its first line")
         data = np.loadtxt(path, delimiter=",", skiprows=2, ndmin=2)
-    except ValueError as exc:
-        raise SceneError(f"bed.file = {str(path)!r} is not a bed file: {exc}") from None
-    if data.shape[1] != 4 or len(data) == 0:
+    except (KeyError, ValueError) as exc:
+        what = f"no {exc} in its first line" if isinstance(exc, KeyError) else exc
+        raise SceneError(f"{not_bed}: {what}") from None
+    columns = len((BED_HEADER_3D if three else BED_HEADER).split(","))
+    if data.shape[1] != columns or len(data) == 0:
         raise SceneError(f"bed.file = {str(path)!r} is not a bed file: expected rows of "
-                         f"{BED_HEADER}")
+                         f"{BED_HEADER_3D if three else BED_HEADER}")
+    if three:
+        return Bed(data[:, 0].copy(), data[:, 1].copy(), data[:, 3].copy(), data[:, 4] > 0.5,
+                   width, data[:, 2].copy(), depth)
     return Bed(data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy(), data[:, 3] > 0.5, width)

@@ -163,9 +163,10 @@ def deposit_bed(diameters: np.ndarray, width: float, depth: float, bottom_diamet
 
 
 def overlaps(x, y, z, diameter, width: float, depth: float,
-             tolerance: float = 1e-9) -> list[tuple[int, int, float]]:
+             tolerance: float = 1e-9, height: float = math.inf) -> list[tuple[int, int, float]]:
     """Pairs (i, j, overlap), i < j, whose spheres overlap by more than
-    tolerance d, with x periodic (width) and z periodic (depth), y not.
+    tolerance d, with x periodic (width) and z periodic (depth); y is periodic
+    with period `height` when it is finite (a gas in a periodic cube), else not.
 
     Each pair is measured at its nearest image: if that one does not overlap,
     no farther one does.
@@ -174,9 +175,13 @@ def overlaps(x, y, z, diameter, width: float, depth: float,
     a = 0.5 * np.asarray(diameter, float)
     if len(x) < 2:
         return []
-    # y is not periodic: a box taller than twice the extent keeps images apart
-    y0 = y - y.min()
-    tall = 2.0 * (float(y0.max()) + 4.0 * float(a.max())) + 1.0
+    periodic_y = math.isfinite(height)
+    if periodic_y:
+        y0 = np.mod(y, height) % height
+        tall = height
+    else:  # a box taller than twice the extent keeps images apart
+        y0 = y - y.min()
+        tall = 2.0 * (float(y0.max()) + 4.0 * float(a.max())) + 1.0
     # the second mod maps np.mod's round-off result `width` (for x = -1e-17) to 0
     pts = np.column_stack([np.mod(x, width) % width, y0, np.mod(z, depth) % depth])
     tree = cKDTree(pts, boxsize=[width, tall, depth])
@@ -186,9 +191,12 @@ def overlaps(x, y, z, diameter, width: float, depth: float,
     i, j = pairs[:, 0], pairs[:, 1]
     dx = x[i] - x[j]
     dx -= width * np.round(dx / width)
+    dy = y[i] - y[j]
+    if periodic_y:
+        dy -= height * np.round(dy / height)
     dz = z[i] - z[j]
     dz -= depth * np.round(dz / depth)
-    dist = np.sqrt(dx * dx + (y[i] - y[j]) ** 2 + dz * dz)
+    dist = np.sqrt(dx * dx + dy * dy + dz * dz)
     ov = a[i] + a[j] - dist
     keep = np.nonzero(ov > tolerance)[0]
     order = keep[np.lexsort((j[keep], i[keep]))]

@@ -62,7 +62,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     bed = None
     if bed_file is not None:
         bed = read_bed(bed_file)
-        check_bed(bed, scene)
+        check_bed(bed, scene, bed_file)
     else:
         check_deposition_time(scene)
     out = make_folder(out)

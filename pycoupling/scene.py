@@ -653,33 +653,48 @@ BYTES_PER_GRAIN = 1000
 BYTES_PER_CELL = 16
 BYTES_PER_PLACEMENT_CELL = 128
 #: cells the event-driven engine keeps above the initial bed
-#: (pycoupling.edmd.engine.GRID_MARGIN), and a deposited bed's solid fraction
+#: (pycoupling.edmd.engine.GRID_MARGIN), and a deposited bed's solid fraction:
+#: 0.8 for disks, 0.58 for spheres (random sequential deposition, Visscher and
+#: Bolsterli 1972; tests/test_deposit3d.py)
 GRID_MARGIN = 40.0
 BED_SOLID_FRACTION = 0.8
+BED_SOLID_FRACTION_3D = 0.58
 
 
 def grain_count(scene: Scene) -> int:
-    """Mobile grains plus the fixed bottom row of a deposited bed."""
+    """Mobile grains plus the fixed bottom row (3D: layer) of a deposited bed."""
     n = scene.bed.n_grains
     if scene.bed.method == "deposition" and scene.bottom.enabled:
-        n += int(scene.width // scene.bottom.diameter)
+        if scene.is_3d:
+            n += int(scene.width // scene.bottom.diameter) * int(scene.depth
+                                                                 // scene.bottom.diameter)
+        else:
+            n += int(scene.width // scene.bottom.diameter)
     return n
 
 
 def memory_estimate(scene: Scene) -> dict:
     """Bytes a run of `scene` needs, at most over both engines: grains and cells
-    (BYTES_PER_GRAIN, BYTES_PER_CELL).  Returns grains, cells and bytes."""
+    (BYTES_PER_GRAIN, BYTES_PER_CELL).  Returns grains, cells and bytes.  In 3D
+    the cells fill the span too: the bed's height from the sphere volume at
+    BED_SOLID_FRACTION_3D, and a gas's cube."""
     cell = max(scene.grains.largest_diameter, scene.bottom.diameter) * 1.1
     grains = grain_count(scene)
+    span = scene.depth / cell if scene.is_3d else 1.0  # cells across the span
     if scene.is_gas:
-        cells = (scene.width / cell) ** 2
+        cells = (scene.width / cell) ** 2 * span
         per_cell = BYTES_PER_CELL + BYTES_PER_PLACEMENT_CELL
     else:
-        height = scene.bed.n_grains * mean_disk_area(scene.grains) / (
-            scene.width * BED_SOLID_FRACTION) + scene.bottom.diameter
+        if scene.is_3d:
+            height = scene.bed.n_grains * mean_sphere_volume(scene.grains) / (
+                scene.width * scene.depth * BED_SOLID_FRACTION_3D)
+        else:
+            height = scene.bed.n_grains * mean_disk_area(scene.grains) / (
+                scene.width * BED_SOLID_FRACTION)
+        height += scene.bottom.diameter
         if scene.box.lid is not None:
             height = min(height, scene.box.lid)
-        cells = (scene.width / cell) * ((height + GRID_MARGIN) / cell)
+        cells = (scene.width / cell) * ((height + GRID_MARGIN) / cell) * span
         per_cell = BYTES_PER_CELL
     return {"grains": grains, "cells": cells,
             "bytes": BYTES_PER_GRAIN * grains + per_cell * cells}
@@ -707,8 +722,11 @@ def check_resources(scene: Scene, memory: int | None = None) -> None:
     memory = machine_memory() if memory is None else memory
     need = memory_estimate(scene)
     if memory is not None and need["bytes"] > memory:
+        box = f"box.width = {scene.width:g} d"
+        if scene.is_3d:
+            box += f" and box.depth = {scene.depth:g} d"
         raise ResourceError(
-            f"box.width = {scene.width:g} d with bed.n_grains = {scene.bed.n_grains}: a run "
+            f"{box} with bed.n_grains = {scene.bed.n_grains}: a run "
             f"would need about {format_bytes(need['bytes'])} of memory ({need['grains']:.3g} "
             f"grains, {need['cells']:.3g} cells), more than this machine's "
             f"{format_bytes(memory)}: use a narrower box or fewer grains")

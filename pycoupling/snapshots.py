@@ -7,6 +7,11 @@ event-driven engine; always 0 for LIGGGHTS).  Both engines write the same
 frame and units: lengths in d, x along the flow, y up, the grains' centres at
 z = 0; times in t0.
 
+3D runs (box.dimensions = 3) write the same files with the grains' z (the
+span) as the points' third coordinate, the velocity's z component, and the
+spin as a 3-vector (omega_x, omega_y, omega_z); read_snapshot tells them from
+2D files by the spin's three components.
+
 The simulated times are in a small index, DIR/snapshots/times.csv (index, t,
 file), and in DIR/snapshots/grains.pvd, the ParaView collection of the series
 with each file's time (VTU keeps no field data through meshio); both are
@@ -31,6 +36,9 @@ PVD_FILE = "grains.pvd"
 
 @dataclass(frozen=True)
 class Snapshot:
+    """Grains at time t (t0), in units of d and sqrt(g d).  2D: omega is the
+    spin about z, shape (n,); z and vz are None.  3D: z and vz are set and
+    omega is the spin vector, shape (n, 3)."""
     t: float
     x: np.ndarray
     y: np.ndarray
@@ -40,6 +48,12 @@ class Snapshot:
     diameter: np.ndarray
     fixed: np.ndarray  # bool
     asleep: np.ndarray | None = None  # bool; None: the engine has no sleeping grains
+    z: np.ndarray | None = None
+    vz: np.ndarray | None = None
+
+    @property
+    def dimensions(self) -> int:
+        return 2 if self.z is None else 3
 
 
 def write_snapshot(folder: Path, index: int, snap: Snapshot) -> Path:
@@ -48,8 +62,12 @@ def write_snapshot(folder: Path, index: int, snap: Snapshot) -> Path:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     n = len(snap.x)
-    points = np.column_stack([snap.x, snap.y, np.zeros(n)])
-    velocity = np.column_stack([snap.vx, snap.vy, np.zeros(n)])
+    three = snap.dimensions == 3
+    points = np.column_stack([snap.x, snap.y, snap.z if three else np.zeros(n)])
+    velocity = np.column_stack([snap.vx, snap.vy, snap.vz if three else np.zeros(n)])
+    if three and np.shape(snap.omega) != (n, 3):
+        raise ValueError(f"a 3D snapshot's spin is a 3-vector per grain: shape ({n}, 3), "
+                         f"not {np.shape(snap.omega)}")
     mesh = meshio.Mesh(points, [("vertex", np.arange(n).reshape(-1, 1))],
                        point_data={"diameter": np.asarray(snap.diameter, float),
                                    "velocity": velocity,
@@ -64,7 +82,7 @@ def write_snapshot(folder: Path, index: int, snap: Snapshot) -> Path:
     times = [] if index == 0 else read_times(folder)
     times = [row for row in times if row[0] != index] + [(index, float(snap.t), path.name)]
     _write_text(folder / TIMES_FILE, "".join(f"{i},{t!r},{name}\n" for i, t, name in times))
-    _write_text(folder / PVD_FILE, pvd_text(times))
+    _write_text(folder / PVD_FILE, pvd_text(times, snap.dimensions))
     return path
 
 
@@ -81,12 +99,13 @@ def read_times(folder: Path) -> list[tuple[int, float, str]]:
     return rows
 
 
-def pvd_text(times: list[tuple[int, float, str]]) -> str:
+def pvd_text(times: list[tuple[int, float, str]], dimensions: int = 2) -> str:
     """A ParaView collection (.pvd) of the files, each at its time in t0."""
     entries = "".join(f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(name)}/>\n'
                       for _, t, name in sorted(times, key=lambda row: row[1]))
+    frame = "x along the flow, y up" + (", z the span" if dimensions == 3 else "")
     return ('<?xml version="1.0"?>\n'
-            '<!-- grain snapshots: lengths in d, x along the flow, y up; times in t0 -->\n'
+            f'<!-- grain snapshots: lengths in d, {frame}; times in t0 -->\n'
             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
             "  <Collection>\n" + entries + "  </Collection>\n</VTKFile>\n")
 
@@ -98,13 +117,19 @@ def _write_text(path: Path, text: str) -> None:
 
 
 def read_snapshot(path: Path, t: float = float("nan")) -> Snapshot:
+    """One snapshot file; a spin of three components makes it a 3D snapshot."""
     mesh = meshio.read(path)
     pd_ = mesh.point_data
+    spin = np.asarray(pd_["spin"])
+    three = spin.ndim == 2 and spin.shape[1] == 3
     return Snapshot(t, mesh.points[:, 0].copy(), mesh.points[:, 1].copy(),
                     pd_["velocity"][:, 0].copy(), pd_["velocity"][:, 1].copy(),
-                    np.ravel(pd_["spin"]).copy(), np.ravel(pd_["diameter"]).copy(),
+                    spin.copy() if three else np.ravel(spin).copy(),
+                    np.ravel(pd_["diameter"]).copy(),
                     np.ravel(pd_["fixed"]).astype(bool),
-                    np.ravel(pd_["asleep"]).astype(bool) if "asleep" in pd_ else None)
+                    np.ravel(pd_["asleep"]).astype(bool) if "asleep" in pd_ else None,
+                    mesh.points[:, 2].copy() if three else None,
+                    pd_["velocity"][:, 2].copy() if three else None)
 
 
 def read_snapshots(run_dir: Path) -> list[Snapshot]:

@@ -44,7 +44,7 @@ def _contacts(x, y, z, d, width, depth, i):
     return j[touch], shift[touch], normal[touch]
 
 
-def _check_bed(x, y, z, d, fixed, width, depth):
+def check_held_bed(x, y, z, d, fixed, width, depth):
     """No overlaps beyond TOL; every mobile grain held by earlier grains (the
     vertical in the cone of its contact normals); x, z inside the box.
     Returns how many mobile grains are held through an image across x and
@@ -152,7 +152,7 @@ def _bed(distribution, n, width, depth, seed=1, bottom_diameter=1.0, roughness=0
 def test_beds_have_no_overlaps_and_every_grain_is_held(distribution):
     x, y, z, d, fixed = _bed(distribution, 1200, 10.0, 9.0)
     assert fixed.sum() == 10 * 9 and len(x) == 10 * 9 + 1200
-    across = _check_bed(x, y, z, d, fixed, 10.0, 9.0)
+    across = check_held_bed(x, y, z, d, fixed, 10.0, 9.0)
     # the periodic boundaries are exercised: grains held through images in x and in z
     assert across[0] > 20 and across[1] > 20
     # several layers: a bed, not a monolayer
@@ -163,7 +163,7 @@ def test_a_span_thinner_than_two_grains_uses_every_image():
     """Span 1.5 d: a grain can touch a grain and its periodic image at once."""
     x, y, z, d, fixed = _bed("polydisperse", 300, 8.0, 1.5, seed=3, bottom_diameter=0.75,
                              roughness=0.3)
-    _check_bed(x, y, z, d, fixed, 8.0, 1.5)
+    check_held_bed(x, y, z, d, fixed, 8.0, 1.5)
     images = 0
     for i in np.nonzero(~fixed)[0]:
         js = _contacts(x, y, z, d, 8.0, 1.5, i)[0]
@@ -189,7 +189,7 @@ def test_the_bottom_condition_keeps_the_smallest_grains_out_of_the_bottom_slab()
     d = np.full(2000, 0.74)
     x, y, z, dd, fixed = deposit_bed(d, 12.0, 12.0, 1.0, 0.5, rng)
     assert np.all(y[~fixed] > 0.5)
-    _check_bed(x[:600], y[:600], z[:600], dd[:600], fixed[:600], 12.0, 12.0)
+    check_held_bed(x[:600], y[:600], z[:600], dd[:600], fixed[:600], 12.0, 12.0)
 
 
 def test_the_bottom_layer_is_a_lattice_and_its_condition_is_enforced():

@@ -10,6 +10,12 @@ y = 0, held there by ``fix planeforce 0 1 0``, with fixed walls at
 +-(0.5 d_max + 0.25 d) that no grain reaches.  Bed grains with ``fixed`` are
 atom type 2 and frozen; mobile grains are type 1.  Numbers are written with
 ``repr`` so that the deck is exact and its golden file stable.
+
+3D scenes (box.dimensions = 3) get the same deck without the planeforce: the
+scene's span z is LIGGGHTS y, periodic over [0, D) ('p p fm'), the grains'
+z the atoms' y; the flux is divided by L D instead of L (per d of span, as
+the quasi-2D slab's per slab of one d), and the dumps hold all three
+components (``FRAMES``).
 """
 from __future__ import annotations
 
@@ -118,25 +124,40 @@ def shortest_contact_s(scene: Scene, bed: Bed, contact: Contact) -> float:
     return contact.duration_s(d_min, False, speed)
 
 
+#: the scene's frame in the deck, by dimension: its comment line, LIGGGHTS'
+#: boundaries (x, y, z) and the block that holds (2D) or frees (3D) the span
+FRAMES = {2: ("Scene x (flow) = LIGGGHTS x, scene y (up) = LIGGGHTS z, slab normal = LIGGGHTS y.",
+              "p f fm", "plane_2d.in", "dump_snapshots.in"),
+          3: ("Scene x (flow) = LIGGGHTS x, scene y (up) = LIGGGHTS z, scene z (span, "
+              "periodic) = LIGGGHTS y.", "p p fm", "span_3d.in", "dump_snapshots_3d.in")}
+
+
 def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
                surface: float | None = None) -> Deck:
     """The deck and data file of `scene` starting from `bed`.
 
-    velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d) (tests);
-    surface: y_s in d, by default bed_surface_height of the bed.
+    velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d), in 3D (n, 3)
+    (v_x, v_y, v_z) (tests); surface: y_s in d, by default
+    bed_surface_height of the bed (in 3D over the plane L x D).
     Grains are always spheres (m ~ d^3, q = 2/5): compare with event-driven
     runs of grains.mass_model = 'sphere'.
     Order: refuse what LIGGGHTS cannot run, convert units, calibrate the
     contact, count steps, then fill the templates.
     """
     check_scene(scene)
+    if bed.dimensions != scene.dimensions:
+        raise SceneError(f"box.dimensions = {scene.dimensions} is not allowed with a "
+                         f"{bed.dimensions}D bed: the bed's dimensions")
     units = scene_units(scene)
     contact = calibrate_contact(scene, units)
     dt, steps, output_steps, snapshot_steps = step_counts(scene, contact.t_contact_s, units)
     d = units.length_m
     if surface is None:
-        surface = bed_surface_height(bed.y, bed.diameter, bed.width)
+        surface = bed_surface_height(bed.y, bed.diameter, bed.width, depth=bed.depth)
     L = bed.width
+    # the flux per d of span: a quasi-2D slab is one d; a 3D box spans D
+    span = bed.depth if bed.dimensions == 3 else 1.0
+    frame, boundary, plane_template, dump_template = FRAMES[bed.dimensions]
     d_max = float(np.max(bed.diameter))
     half_y = 0.5 * d_max + 0.25
     z_lo = float(np.min(bed.y - 0.5 * bed.diameter)) - 0.25
@@ -158,7 +179,7 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             delta=_num(fl.delta), u_star=_num(fl.u_star * units.velocity_m_s), drag_force=force)
     dumps = ""
     if snapshot_steps:
-        dumps = template("dump_snapshots.in").substitute(
+        dumps = template(dump_template).substitute(
             snapshot_steps=snapshot_steps, snapshot_pattern=SNAPSHOT_PATTERN)
         if scene.liggghts.vtk:
             dumps += template("dump_vtk.in").substitute(snapshot_steps=snapshot_steps,
@@ -176,14 +197,18 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
     deck = template("slab.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density),
         t0=_num(units.time_s), v0=_num(units.velocity_m_s), m0=_num(units.mass_kg),
+        frame=frame, boundary=boundary, plane_block=template(plane_template).template.rstrip("\n"),
         data_file=DATA_FILE, skin=_num(scene.liggghts.skin * d), contact_model=contact.model,
         contact_block=contact_block.rstrip("\n"), dt=_num(dt), gravity_block=gravity.rstrip("\n"),
         drag_block=drag.rstrip("\n"),
-        flux_scale=_num(units.mass_kg * L * units.velocity_m_s),
+        flux_scale=_num(units.mass_kg * L * span * units.velocity_m_s),
         energy_scale=_num(units.energy_j), output_steps=output_steps, series_file=SERIES_FILE,
         dump_block=dumps, thermo_steps=thermo_steps, steps=steps)
 
-    data = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
+    if bed.dimensions == 3:
+        data = _data_file_3d(bed, units, (z_lo * d, z_hi * d), velocities)
+    else:
+        data = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
     n_mobile = bed.n_mobile
     meta = {"timestep_s": dt, "steps": steps, "output_steps": output_steps,
             "snapshot_steps": snapshot_steps, "t_contact_s": contact.t_contact_s,
@@ -193,7 +218,9 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             else "N/m (Hooke k_n)",
             "restitution_input": contact.restitution_input, "contact_model": contact.model,
             "contact_velocity_m_s": contact.characteristic_velocity_m_s,
-            "bed_surface": surface, "si_units": units.as_dict(),
+            "bed_surface": surface, "si_units": units.as_dict(), "dimensions": bed.dimensions,
+            "flux_per": "d of span: (1/(L D)) sum (m_i/m) v_x,i" if bed.dimensions == 3
+            else "slab (one d of span): (1/L) sum (m_i/m) v_x,i",
             "mass_model_used": "sphere (m ~ d^3, q = 2/5) whatever grains.mass_model says",
             "not_mapped": {"grains.beta0": scene.grains.beta0, "edmd": "all ignored",
                            "note": "LIGGGHTS has no tangential restitution parameter: "
@@ -221,4 +248,27 @@ def _data_file(bed: Bed, units: Units, z_bounds: tuple[float, float], half_y: fl
         for i in range(bed.n):
             vx, vz = (0.0, 0.0) if bed.fixed[i] else (v[i, 0], v[i, 1])
             lines.append(f"{i + 1} {_num(vx)} 0.0 {_num(vz)} 0.0 0.0 0.0")
+    return "\n".join(lines) + "\n"
+
+
+def _data_file_3d(bed: Bed, units: Units, z_bounds: tuple[float, float],
+                  velocities: np.ndarray | None) -> str:
+    """read_data text of a 3D bed: atoms 'id type diameter density x y z' in SI,
+    LIGGGHTS y the scene's z over the periodic [0, D), LIGGGHTS z the scene's y."""
+    d = units.length_m
+    lines = ["LIGGGHTS data file written by pycoupling (SI units, 3D)", "",
+             f"{bed.n} atoms", "2 atom types", "",
+             f"0.0 {_num(bed.width * d)} xlo xhi",
+             f"0.0 {_num(bed.depth * d)} ylo yhi",
+             f"{_num(z_bounds[0])} {_num(z_bounds[1])} zlo zhi", "", "Atoms", ""]
+    for i in range(bed.n):
+        kind = 2 if bed.fixed[i] else 1
+        lines.append(f"{i + 1} {kind} {_num(bed.diameter[i] * d)} {_num(units.density)} "
+                     f"{_num(bed.x[i] * d)} {_num(bed.z[i] * d)} {_num(bed.y[i] * d)}")
+    if velocities is not None:
+        v = np.asarray(velocities, float) * units.velocity_m_s
+        lines += ["", "Velocities", ""]
+        for i in range(bed.n):
+            vx, vy, vz = (0.0, 0.0, 0.0) if bed.fixed[i] else v[i]
+            lines.append(f"{i + 1} {_num(vx)} {_num(vz)} {_num(vy)} 0.0 0.0 0.0")
     return "\n".join(lines) + "\n"

@@ -84,7 +84,8 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
         surface: float | None = None) -> tuple[pd.DataFrame, dict]:
     """Run `scene` from `bed` in folder `out`; see the module docstring.
 
-    velocities: optional initial (v_x, v_y) of every grain in sqrt(g d);
+    velocities: optional initial (v_x, v_y) of every grain in sqrt(g d), in
+    3D (v_x, v_y, v_z);
     surface: optional bed surface y_s in d instead of the bed's measured one
     (both for tests).  Returns the time series and the summary entries.
     """
@@ -176,9 +177,22 @@ def _series(out: Path, deck: Deck) -> pd.DataFrame:
 
 def snapshot_from_dump(frame: pd.DataFrame, t: float, deck: Deck) -> Snapshot:
     """A LIGGGHTS dump (SI, x-z plane) as our 2D snapshot (units of d, t0).
-    The 2D spin is about z_2D = x_L cross z_L = -y_L, so omega = -omegay."""
+    The 2D spin is about z_2D = x_L cross z_L = -y_L, so omega = -omegay.
+
+    A 3D dump (an omegax column) becomes a 3D snapshot in the scene's frame:
+    (x, y, z) = (x_L, z_L, y_L), the same for velocities.  That swap P of two
+    axes is a reflection (det P = -1), and an angular velocity is a
+    pseudovector, P (a x b) = -(P a) x (P b), so the spin is
+    omega = -(omegax_L, omegaz_L, omegay_L); its z part is the 2D rule's."""
     u = deck.units
     frame = frame.sort_values("id")
+    if "omegax" in frame:
+        length, speed, rate = u.length_m, u.velocity_m_s, u.time_s
+        col = {k: frame[k].to_numpy() for k in frame.columns}
+        spin = -np.column_stack([col["omegax"], col["omegaz"], col["omegay"]]) * rate
+        return Snapshot(t, col["x"] / length, col["z"] / length, col["vx"] / speed,
+                        col["vz"] / speed, spin, 2.0 * col["radius"] / length,
+                        col["type"] == 2, z=col["y"] / length, vz=col["vy"] / speed)
     return Snapshot(t, frame["x"].to_numpy() / u.length_m, frame["z"].to_numpy() / u.length_m,
                     frame["vx"].to_numpy() / u.velocity_m_s, frame["vz"].to_numpy() / u.velocity_m_s,
                     -frame["omegay"].to_numpy() * u.time_s,
