@@ -72,7 +72,8 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
-               "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
+               "n_fixed": int(bed.n - bed.n_mobile), "dimensions": scene.dimensions,
+               "grain_model": scene.grain_model, "status": "running",
                "started_at": time.time()}
     start = time.perf_counter()
     try:

@@ -218,7 +218,7 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             else "N/m (Hooke k_n)",
             "restitution_input": contact.restitution_input, "contact_model": contact.model,
             "contact_velocity_m_s": contact.characteristic_velocity_m_s,
-            "bed_surface": surface, "si_units": units.as_dict(), "dimensions": bed.dimensions,
+            "bed_surface": surface, "si_units": units.as_dict(),
             "flux_per": "d of span: (1/(L D)) sum (m_i/m) v_x,i" if bed.dimensions == 3
             else "slab (one d of span): (1/L) sum (m_i/m) v_x,i",
             "mass_model_used": "sphere (m ~ d^3, q = 2/5) whatever grains.mass_model says",
