@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 import traceback
+from importlib import import_module
 from pathlib import Path
 
 from . import __version__
@@ -38,6 +39,19 @@ def _engine(name: str):
     return run
 
 
+def check_dimensions(scene: Scene, engine: str) -> None:
+    """Refuse a scene whose box.dimensions the engine does not run: each engine
+    module lists the dimensions it runs in DIMENSIONS (2 only without it)."""
+    if engine not in ENGINES:
+        return  # _engine refuses it, naming the engines
+    module = import_module(f".{engine}.engine", __package__)
+    dimensions = getattr(module, "DIMENSIONS", (2,))
+    if scene.dimensions not in dimensions:
+        raise SceneError(f"box.dimensions = {scene.dimensions} is not allowed with the {engine} "
+                         f"engine: {' or '.join(map(str, dimensions))} (it does not run "
+                         f"{scene.dimensions}D scenes)")
+
+
 def _provenance(engine: str, out: Path) -> dict:
     """pycoupling.provenance with the engine's version: LIGGGHTS' as the run
     printed it, the event-driven engine's that of this package."""
@@ -57,6 +71,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     share one bed); it must fit the scene (pycoupling.bed.check_bed).
     Returns the summary dict that is also written.
     """
+    check_dimensions(scene, engine)
     run = _engine(engine)
     check_resources(scene)
     bed = None
@@ -72,9 +87,9 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
-               "n_fixed": int(bed.n - bed.n_mobile), "dimensions": scene.dimensions,
-               "grain_model": scene.grain_model, "status": "running",
+               "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
                "started_at": time.time()}
+    summary.update(dimensions=scene.dimensions, grain_model=scene.grain_model)
     start = time.perf_counter()
     try:
         series, extra = run(scene, bed, out, progress)

@@ -185,3 +185,19 @@ def test_bad_3d_saltation_scenes_are_refused(over, key, tmp_path, capsys):
                  f"{next(iter(over))}={value}"])
     assert code == 2 and next(iter(over)) in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_an_engine_that_does_not_run_3d_refuses_a_3d_scene_before_anything_runs(
+        tmp_path, monkeypatch):
+    """Each engine module lists the dimensions it runs (DIMENSIONS); without
+    the list, 2D only."""
+    from pycoupling.liggghts import engine as liggghts_engine
+    from pycoupling.runner import run_scene
+
+    monkeypatch.setattr(liggghts_engine, "DIMENSIONS", (2,))
+    with pytest.raises(SceneError, match="box.dimensions = 3 is not allowed with the liggghts"):
+        run_scene(scene3d(), "liggghts", tmp_path / "r")
+    monkeypatch.delattr(liggghts_engine, "DIMENSIONS")
+    with pytest.raises(SceneError, match="engine: 2 \\(it does not run 3D scenes\\)"):
+        run_scene(scene3d(), "liggghts", tmp_path / "r")
+    assert not (tmp_path / "r").exists()

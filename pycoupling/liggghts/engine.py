@@ -42,6 +42,8 @@ from .deck import (DECK_FILE, DUMP_DIR, MAX_TIMESTEP_RATIO, SERIES_FILE, Deck, b
 from .launch import LOG_FILE, SCREEN_FILE, Command, watch_run
 from .parse import parse_loop_time, parse_version, read_dump, read_series
 
+#: the scenes' box.dimensions this engine runs (pycoupling.runner.check_dimensions)
+DIMENSIONS = (2, 3)
 #: a mobile grain faster than this many sqrt(g d), plus twice the fastest
 #: fluid, is taken as a numerical blow-up (kinetic-energy check of the watchdog)
 BLOWUP_SPEED = 20.0

@@ -13,6 +13,7 @@ segregation of beds with two size classes) and the text.
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +42,13 @@ def grain_statistics(folder: Path, stats: GrainStatistics | None = None,
     summary = read_summary(folder) or {}
     if "scene" not in summary:
         raise ValueError(f"{folder}: no summary.json with the run's scene")
-    width = scene_from_dict(summary["scene"]).width
+    scene = scene_from_dict(summary["scene"])
     y_s = summary.get("bed_surface_height", summary.get("bed_surface"))
     snaps = run_snapshots(folder) if snapshots is None else snapshots
-    return stats.compute(snaps, width, None if y_s is None else float(y_s), t_min,
-                         surface_height=bed_surface_height)
+    # in 3D, y_s from the plane's solid fraction over the span (bed_surface_height)
+    surface = partial(bed_surface_height, depth=scene.depth) if scene.is_3d else bed_surface_height
+    return stats.compute(snaps, scene.width, None if y_s is None else float(y_s), t_min,
+                         surface_height=surface)
 
 
 def _t_min(folder: Path, t_last: float) -> tuple[float, str]:
