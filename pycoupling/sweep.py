@@ -59,6 +59,7 @@ from pathlib import Path
 from .bed import check_deposition_time
 from .results import (clear_run, make_folder, record_failure, run_state, write_atomic,
                       write_params)
+from .runner import check_dimensions
 from .scene import Scene, SceneError, check_resources, load_scene
 from .studies import failure_is_outcome, study_points, study_runs
 from .sweepfile import RunSpec, SweepError, SweepSpec, run_hash
@@ -103,6 +104,7 @@ def plan(spec: SweepSpec) -> list[RunSpec]:
         try:
             check_resources(r.scene)
             check_deposition_time(r.scene)
+            check_dimensions(r.scene, r.engine)
         except SceneError as exc:
             raise SweepError(f"run {r.folder_name}: {exc}") from exc
     return runs

@@ -13,6 +13,8 @@ Order of ``write_report``:
 4. cross-code pairs (same physics and bed, both engines finished)
    -> crosscode.csv, with the ratio Q_s(edmd)/Q_s(LIGGGHTS), the difference
    and their error bars;
+   then, in a sweep with both quasi-2D and 3D runs, Q_s of the two at the
+   same u* (pycoupling.report.dimensions_report) -> dimensions.csv;
 5. figures (analysis.charts), then report.md, written atomically last.
 """
 from __future__ import annotations
@@ -29,6 +31,7 @@ from analysis.fits import FORM_TEXT, FORMS, fit_flux_law
 
 from ..results import read_params, read_timeseries, write_atomic
 from ..sweepplan import read_plan
+from .dimensions_report import dimension_section
 from .grain_report import grain_section
 from .markdown import fmt, md_table, value_ci
 from .runs import collect, saturation_table
@@ -290,6 +293,7 @@ def write_report(out: str | Path) -> Path:
                           ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
                            "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
+    lines += dimension_section(out, sat)  # '## 2D against 3D' when the sweep has both
     lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
     lines += ["## Figures", ""]
