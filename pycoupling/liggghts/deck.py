@@ -64,6 +64,14 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
+#: the scene's frame in the deck, by dimension: its comment line, LIGGGHTS'
+#: boundaries (x, y, z) and the block that holds (2D) or frees (3D) the span
+FRAMES = {2: ("Scene x (flow) = LIGGGHTS x, scene y (up) = LIGGGHTS z, slab normal = LIGGGHTS y.",
+              "p f fm", "plane_2d.in", "dump_snapshots.in"),
+          3: ("Scene x (flow) = LIGGGHTS x, scene y (up) = LIGGGHTS z, scene z (span, "
+              "periodic) = LIGGGHTS y.", "p p fm", "span_3d.in", "dump_snapshots_3d.in")}
+
+
 @dataclass(frozen=True)
 class Deck:
     """The texts of a run and the numbers they were made from.
@@ -124,34 +132,26 @@ def shortest_contact_s(scene: Scene, bed: Bed, contact: Contact) -> float:
     return contact.duration_s(d_min, False, speed)
 
 
-#: the scene's frame in the deck, by dimension: its comment line, LIGGGHTS'
-#: boundaries (x, y, z) and the block that holds (2D) or frees (3D) the span
-FRAMES = {2: ("Scene x (flow) = LIGGGHTS x, scene y (up) = LIGGGHTS z, slab normal = LIGGGHTS y.",
-              "p f fm", "plane_2d.in", "dump_snapshots.in"),
-          3: ("Scene x (flow) = LIGGGHTS x, scene y (up) = LIGGGHTS z, scene z (span, "
-              "periodic) = LIGGGHTS y.", "p p fm", "span_3d.in", "dump_snapshots_3d.in")}
-
-
 def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
                surface: float | None = None) -> Deck:
     """The deck and data file of `scene` starting from `bed`.
 
-    velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d), in 3D (n, 3)
-    (v_x, v_y, v_z) (tests); surface: y_s in d, by default
-    bed_surface_height of the bed (in 3D over the plane L x D).
+    velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d) (tests);
+    surface: y_s in d, by default bed_surface_height of the bed.
     Grains are always spheres (m ~ d^3, q = 2/5): compare with event-driven
-    runs of grains.mass_model = 'sphere'.
+    runs of grains.mass_model = 'sphere'.  A 3D scene takes a 3D bed, and
+    velocities (n, 3) (v_x, v_y, v_z); its y_s is measured over the plane L x D.
     Order: refuse what LIGGGHTS cannot run, convert units, calibrate the
     contact, count steps, then fill the templates.
     """
     check_scene(scene)
-    if bed.dimensions != scene.dimensions:
-        raise SceneError(f"box.dimensions = {scene.dimensions} is not allowed with a "
-                         f"{bed.dimensions}D bed: the bed's dimensions")
     units = scene_units(scene)
     contact = calibrate_contact(scene, units)
     dt, steps, output_steps, snapshot_steps = step_counts(scene, contact.t_contact_s, units)
     d = units.length_m
+    if bed.dimensions != scene.dimensions:
+        raise SceneError(f"box.dimensions = {scene.dimensions} is not allowed with a "
+                         f"{bed.dimensions}D bed: the bed's dimensions")
     if surface is None:
         surface = bed_surface_height(bed.y, bed.diameter, bed.width, depth=bed.depth)
     L = bed.width
@@ -197,18 +197,15 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
     deck = template("slab.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density),
         t0=_num(units.time_s), v0=_num(units.velocity_m_s), m0=_num(units.mass_kg),
-        frame=frame, boundary=boundary, plane_block=template(plane_template).template.rstrip("\n"),
         data_file=DATA_FILE, skin=_num(scene.liggghts.skin * d), contact_model=contact.model,
         contact_block=contact_block.rstrip("\n"), dt=_num(dt), gravity_block=gravity.rstrip("\n"),
         drag_block=drag.rstrip("\n"),
+        frame=frame, boundary=boundary, plane_block=template(plane_template).template.rstrip("\n"),
         flux_scale=_num(units.mass_kg * L * span * units.velocity_m_s),
         energy_scale=_num(units.energy_j), output_steps=output_steps, series_file=SERIES_FILE,
         dump_block=dumps, thermo_steps=thermo_steps, steps=steps)
 
-    if bed.dimensions == 3:
-        data = _data_file_3d(bed, units, (z_lo * d, z_hi * d), velocities)
-    else:
-        data = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
+    data = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
     n_mobile = bed.n_mobile
     meta = {"timestep_s": dt, "steps": steps, "output_steps": output_steps,
             "snapshot_steps": snapshot_steps, "t_contact_s": contact.t_contact_s,
@@ -231,7 +228,10 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
 
 def _data_file(bed: Bed, units: Units, z_bounds: tuple[float, float], half_y: float,
                velocities: np.ndarray | None) -> str:
-    """read_data text: atoms 'id type diameter density x y z' in SI."""
+    """read_data text: atoms 'id type diameter density x y z' in SI (a 3D bed:
+    _data_file_3d)."""
+    if bed.dimensions == 3:
+        return _data_file_3d(bed, units, z_bounds, velocities)
     d = units.length_m
     lines = ["LIGGGHTS data file written by pycoupling (SI units)", "",
              f"{bed.n} atoms", "2 atom types", "",

@@ -15,6 +15,10 @@
    (pycoupling.snapshots).  The engine version in the summary is the one the
    binary printed on its screen output.
 
+A 3D scene (box.dimensions = 3) runs the same way: its deck has the span as
+LIGGGHTS y (pycoupling.liggghts.deck), its initial velocities are
+(v_x, v_y, v_z), and its snapshots are 3D (``snapshot_from_dump``).
+
 Time series columns (MODEL.md units): t (t0); flux = (1/L) sum (m_i/m) v_x,i
 over mobile grains, m the sphere of the mean diameter; kinetic_energy and
 rotational_energy of mobile grains (m g d); collisions = the number of
@@ -86,8 +90,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
         surface: float | None = None) -> tuple[pd.DataFrame, dict]:
     """Run `scene` from `bed` in folder `out`; see the module docstring.
 
-    velocities: optional initial (v_x, v_y) of every grain in sqrt(g d), in
-    3D (v_x, v_y, v_z);
+    velocities: optional initial (v_x, v_y) of every grain in sqrt(g d);
     surface: optional bed surface y_s in d instead of the bed's measured one
     (both for tests).  Returns the time series and the summary entries.
     """

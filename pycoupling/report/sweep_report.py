@@ -13,8 +13,6 @@ Order of ``write_report``:
 4. cross-code pairs (same physics and bed, both engines finished)
    -> crosscode.csv, with the ratio Q_s(edmd)/Q_s(LIGGGHTS), the difference
    and their error bars;
-   then, in a sweep with both quasi-2D and 3D runs, Q_s of the two at the
-   same u* (pycoupling.report.dimensions_report) -> dimensions.csv;
 5. figures (analysis.charts), then report.md, written atomically last.
 """
 from __future__ import annotations
@@ -293,9 +291,11 @@ def write_report(out: str | Path) -> Path:
                           ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
                            "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
-    lines += dimension_section(out, sat)  # '## 2D against 3D' when the sweep has both
     lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
+    # '## 2D against 3D' (pycoupling.report.dimensions_report, dimensions.csv) when
+    # the sweep has both quasi-2D and 3D runs
+    lines += dimension_section(out, sat)
     lines += ["## Figures", ""]
     for caption, path in figures:
         lines.append(f"![{caption}]({path.relative_to(out)})")
