@@ -1,10 +1,11 @@
 """Run one scene on one engine into one run folder (pycoupling.results).
 
-Order of ``run_scene``: check the engine name and refuse, before anything is
-written, a scene that would need more memory than the machine has or whose
-bed would take too long to deposit (ResourceError), or a given bed file that
-does not fit the scene; make the folder and clear a previous run's results
-from it; build the initial bed (unless given) and write it as bed.csv; run
+Order of ``run_scene``: check the engine name and that it runs the scene's
+box.dimensions, and refuse, before anything is written, a scene that would
+need more memory than the machine has or whose bed would take too long to
+deposit (ResourceError), or a given bed file that does not fit the scene
+(pycoupling.bed.check_bed: its dimensions too); make the folder and clear
+a previous run's results from it; build the initial bed (unless given) and write it as bed.csv; run
 the engine; write timeseries.csv, then summary.json last, with the
 provenance (pycoupling.provenance and the engine's version).  A
 summary with status 'ok' therefore means the run is complete.  A failed run

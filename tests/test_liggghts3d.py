@@ -51,7 +51,8 @@ def test_3d_deck_frees_the_span_and_maps_the_frame():
     flat = build_deck(load_scene("saltation-log", {"box.width": 6.0, "bed.n_grains": 10}),
                       Bed(np.array([3.0]), np.array([1.0]), np.ones(1), np.zeros(1, bool), 6.0))
     assert "all planeforce" not in text and "all planeforce" in flat.files["in.liggghts"]
-    assert "boundary        p p fm" in text and "boundary        p f fm" in flat.files["in.liggghts"]
+    assert "boundary        p p fm" in text
+    assert "boundary        p f fm" in flat.files["in.liggghts"]
     # the same drag and gravity as the slab: height along LIGGGHTS z
     assert "variable        h atom (z-" in text and "vector 0.0 0.0 -1.0" in text
     # the flux per d of span: sum m v_x / (m0 L D sqrt(g d)), L = 6, D = 5

@@ -20,7 +20,8 @@ LIGGGHTS y (pycoupling.liggghts.deck), its initial velocities are
 (v_x, v_y, v_z), and its snapshots are 3D (``snapshot_from_dump``).
 
 Time series columns (MODEL.md units): t (t0); flux = (1/L) sum (m_i/m) v_x,i
-over mobile grains, m the sphere of the mean diameter; kinetic_energy and
+(in 3D divided by L D: per d of span) over mobile grains, m the sphere of
+the mean diameter; kinetic_energy and
 rotational_energy of mobile grains (m g d); collisions = the number of
 contacts at the output time (compute contact/atom summed over all grains,
 halved), not the number of new contacts in the interval; step (LIGGGHTS
