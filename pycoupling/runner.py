@@ -1,10 +1,11 @@
 """Run one scene on one engine into one run folder (pycoupling.results).
 
-Order of ``run_scene``: check the engine name and refuse, before anything is
-written, a scene that would need more memory than the machine has or whose
-bed would take too long to deposit (ResourceError), or a given bed file that
-does not fit the scene; make the folder and clear a previous run's results
-from it; build the initial bed (unless given) and write it as bed.csv; run
+Order of ``run_scene``: check the engine name and that it runs the scene's
+box.dimensions, and refuse, before anything is written, a scene that would
+need more memory than the machine has or whose bed would take too long to
+deposit (ResourceError), or a given bed file that does not fit the scene
+(pycoupling.bed.check_bed: its dimensions too); make the folder and clear
+a previous run's results from it; build the initial bed (unless given) and write it as bed.csv; run
 the engine; write timeseries.csv, then summary.json last, with the
 provenance (pycoupling.provenance and the engine's version).  A
 summary with status 'ok' therefore means the run is complete.  A failed run
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import time
 import traceback
+from importlib import import_module
 from pathlib import Path
 
 from . import __version__
@@ -38,6 +40,19 @@ def _engine(name: str):
     return run
 
 
+def check_dimensions(scene: Scene, engine: str) -> None:
+    """Refuse a scene whose box.dimensions the engine does not run: each engine
+    module lists the dimensions it runs in DIMENSIONS (2 only without it)."""
+    if engine not in ENGINES:
+        return  # _engine refuses it, naming the engines
+    module = import_module(f".{engine}.engine", __package__)
+    dimensions = getattr(module, "DIMENSIONS", (2,))
+    if scene.dimensions not in dimensions:
+        raise SceneError(f"box.dimensions = {scene.dimensions} is not allowed with the {engine} "
+                         f"engine: {' or '.join(map(str, dimensions))} (it does not run "
+                         f"{scene.dimensions}D scenes)")
+
+
 def _provenance(engine: str, out: Path) -> dict:
     """pycoupling.provenance with the engine's version: LIGGGHTS' as the run
     printed it, the event-driven engine's that of this package."""
@@ -57,12 +72,13 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     share one bed); it must fit the scene (pycoupling.bed.check_bed).
     Returns the summary dict that is also written.
     """
+    check_dimensions(scene, engine)
     run = _engine(engine)
     check_resources(scene)
     bed = None
     if bed_file is not None:
         bed = read_bed(bed_file)
-        check_bed(bed, scene)
+        check_bed(bed, scene, bed_file)
     else:
         check_deposition_time(scene)
     out = make_folder(out)
@@ -74,6 +90,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
                "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
                "started_at": time.time()}
+    summary.update(dimensions=scene.dimensions, grain_model=scene.grain_model)
     start = time.perf_counter()
     try:
         series, extra = run(scene, bed, out, progress)

@@ -15,8 +15,13 @@
    (pycoupling.snapshots).  The engine version in the summary is the one the
    binary printed on its screen output.
 
+A 3D scene (box.dimensions = 3) runs the same way: its deck has the span as
+LIGGGHTS y (pycoupling.liggghts.deck), its initial velocities are
+(v_x, v_y, v_z), and its snapshots are 3D (``snapshot_from_dump``).
+
 Time series columns (MODEL.md units): t (t0); flux = (1/L) sum (m_i/m) v_x,i
-over mobile grains, m the sphere of the mean diameter; kinetic_energy and
+(in 3D divided by L D: per d of span) over mobile grains, m the sphere of
+the mean diameter; kinetic_energy and
 rotational_energy of mobile grains (m g d); collisions = the number of
 contacts at the output time (compute contact/atom summed over all grains,
 halved), not the number of new contacts in the interval; step (LIGGGHTS
@@ -42,6 +47,8 @@ from .deck import (DECK_FILE, DUMP_DIR, MAX_TIMESTEP_RATIO, SERIES_FILE, Deck, b
 from .launch import LOG_FILE, SCREEN_FILE, Command, watch_run
 from .parse import parse_loop_time, parse_version, read_dump, read_series
 
+#: the scenes' box.dimensions this engine runs (pycoupling.runner.check_dimensions)
+DIMENSIONS = (2, 3)
 #: a mobile grain faster than this many sqrt(g d), plus twice the fastest
 #: fluid, is taken as a numerical blow-up (kinetic-energy check of the watchdog)
 BLOWUP_SPEED = 20.0
@@ -176,9 +183,22 @@ def _series(out: Path, deck: Deck) -> pd.DataFrame:
 
 def snapshot_from_dump(frame: pd.DataFrame, t: float, deck: Deck) -> Snapshot:
     """A LIGGGHTS dump (SI, x-z plane) as our 2D snapshot (units of d, t0).
-    The 2D spin is about z_2D = x_L cross z_L = -y_L, so omega = -omegay."""
+    The 2D spin is about z_2D = x_L cross z_L = -y_L, so omega = -omegay.
+
+    A 3D dump (an omegax column) becomes a 3D snapshot in the scene's frame:
+    (x, y, z) = (x_L, z_L, y_L), the same for velocities.  That swap P of two
+    axes is a reflection (det P = -1), and an angular velocity is a
+    pseudovector, P (a x b) = -(P a) x (P b), so the spin is
+    omega = -(omegax_L, omegaz_L, omegay_L); its z part is the 2D rule's."""
     u = deck.units
     frame = frame.sort_values("id")
+    if "omegax" in frame:
+        length, speed, rate = u.length_m, u.velocity_m_s, u.time_s
+        col = {k: frame[k].to_numpy() for k in frame.columns}
+        spin = -np.column_stack([col["omegax"], col["omegaz"], col["omegay"]]) * rate
+        return Snapshot(t, col["x"] / length, col["z"] / length, col["vx"] / speed,
+                        col["vz"] / speed, spin, 2.0 * col["radius"] / length,
+                        col["type"] == 2, z=col["y"] / length, vz=col["vy"] / speed)
     return Snapshot(t, frame["x"].to_numpy() / u.length_m, frame["z"].to_numpy() / u.length_m,
                     frame["vx"].to_numpy() / u.velocity_m_s, frame["vz"].to_numpy() / u.velocity_m_s,
                     -frame["omegay"].to_numpy() * u.time_s,

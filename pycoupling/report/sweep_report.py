@@ -29,6 +29,7 @@ from analysis.fits import FORM_TEXT, FORMS, fit_flux_law
 
 from ..results import read_params, read_timeseries, write_atomic
 from ..sweepplan import read_plan
+from .dimensions_report import dimension_section
 from .grain_report import grain_section
 from .markdown import fmt, md_table, value_ci
 from .runs import collect, saturation_table
@@ -292,6 +293,9 @@ def write_report(out: str | Path) -> Path:
     lines.append(_cross_code_text(pairs, sat, scene0))
     lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
+    # '## 2D against 3D' (pycoupling.report.dimensions_report, dimensions.csv) when
+    # the sweep has both quasi-2D and 3D runs
+    lines += dimension_section(out, sat)
     lines += ["## Figures", ""]
     for caption, path in figures:
         lines.append(f"![{caption}]({path.relative_to(out)})")
