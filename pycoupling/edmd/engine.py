@@ -40,6 +40,8 @@ GRID_MARGIN = 40.0  # d of cells above the initial bed; higher grains share the 
 # supporting contact by about 1e-3 d and never closes a gap (all |dy| grow).
 BED_LIFT = 1e-3
 EVENT_CHUNK = 1 << 21  # events between two looks at the wall clock
+#: the dimensions this engine runs in (pycoupling.runner)
+DIMENSIONS = (2, 3)
 
 
 class Simulation:
@@ -88,7 +90,8 @@ class Simulation:
         self.mobile = mobile
         self.width = bed.width
         if y_surface is None:
-            y_surface = 0.0 if scene.is_gas else bed_surface_height(bed.y, bed.diameter, bed.width)
+            y_surface = 0.0 if scene.is_gas else bed_surface_height(
+                bed.y, bed.diameter, bed.width, depth=scene.depth if three else None)
         self.y_surface = y_surface
 
         L = bed.width
@@ -312,12 +315,16 @@ class Simulation:
         """The bed surface as it is now: for edmd.wake_depth, and with fluid
         for the fluid profile's y_s too."""
         y = self.state()[1]
-        self.arr.fl[1] = bed_surface_height(y, 2 * self.arr.a, self.width)
+        depth = self.scene.depth if self.scene.is_3d else None
+        self.arr.fl[1] = bed_surface_height(y, 2 * self.arr.a, self.width, depth=depth)
         if fluid:
             self.arr.fl[0] = self.arr.fl[1]
 
     def snapshot(self) -> Snapshot:
         x, y, z, vx, vy, vz = self.state()
+        if self.scene.is_3d:
+            return Snapshot(self.time, x, y, vx, vy, self.spin_vector, 2 * self.arr.a,
+                            ~self.mobile, self.asleep, z=z, vz=vz)
         return Snapshot(self.time, x, y, vx, vy, self.spin, 2 * self.arr.a,
                         ~self.mobile, self.asleep)
 
