@@ -19,19 +19,30 @@ from .errors import EngineError, InputError, PathError
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .runner import run_scene
+    from .runner import continue_run, run_scene
     from .scene import load_scene
 
     overrides = list(args.set or [])
     if args.np is not None:
         overrides.append(f"liggghts.ranks={args.np}")
     scene = load_scene(args.scene, overrides)
-    if args.bed is not None and not Path(args.bed).is_file():
-        raise PathError(f"--bed {args.bed}: no such bed file")
-    out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{args.engine}-{scene.digest()}"
-    summary = run_scene(scene, args.engine, out, progress=sys.stderr.isatty() and not args.quiet,
-                        bed_file=args.bed)
+    progress = sys.stderr.isatty() and not args.quiet
+    if args.continue_run is not None:
+        given = [opt for opt, value in (("--out", args.out), ("--bed", args.bed)) if value]
+        if given:
+            raise InputError(f"--continue {args.continue_run} extends that run folder itself: "
+                             f"{' and '.join(given)} cannot be given with it")
+        out = Path(args.continue_run)
+        summary = continue_run(scene, args.engine, out, progress=progress)
+    else:
+        if args.bed is not None and not Path(args.bed).is_file():
+            raise PathError(f"--bed {args.bed}: no such bed file")
+        out = Path(args.out) if args.out else \
+            Path("runs") / f"{scene.name}-{args.engine}-{scene.digest()}"
+        summary = run_scene(scene, args.engine, out, progress=progress, bed_file=args.bed)
     line = f"{args.engine} {scene.name}: {summary['status']} in {summary['wall_time_s']:.1f} s"
+    if args.continue_run is not None:
+        line += f", continued to t = {summary['sim_time']:.6g} t0"
     if "mean_flux" in summary:
         line += f", mean flux {summary['mean_flux']:.4g} +- {summary['mean_flux_err']:.2g}"
     print(line + f" -> {out}")
@@ -136,6 +147,10 @@ def parser() -> argparse.ArgumentParser:
                      help="override a scene value by its dotted key, e.g. fluid.u_star=0.3")
     run.add_argument("--np", type=int, help="LIGGGHTS MPI ranks (liggghts.ranks)")
     run.add_argument("--bed", help="start from this bed CSV instead of building one")
+    run.add_argument("--continue", dest="continue_run", metavar="DIR",
+                     help="extend the finished run in DIR by run.duration more t0 from its "
+                     "saved state (the same scene but for run.duration and "
+                     "run.wall_time_limit, the same engine)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
     scenes = sub.add_parser("scenes", help="list the shipped scenes")

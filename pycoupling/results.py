@@ -13,9 +13,32 @@ DIR/timeseries.csv  one row per output interval; columns at least
 DIR/bed.csv         the initial grains (pycoupling.bed)
 DIR/snapshots/      VTK files of the grains, their times and a ParaView .pvd
                     series, when asked for (pycoupling.snapshots)
+DIR/state.npz or state.restart   the engine's final state (edmd: its whole
+                    state, pycoupling.edmd; LIGGGHTS: a restart file), from
+                    which the run can be continued (``STATE_FILES``)
+DIR/state.json      that state's engine, file name, sha256, time and scene
+                    digest (Scene.continuation_digest): a corrupted or swapped
+                    state file is found before anything runs
+DIR/segment-NN/     the engine's own files of continuation NN (2, 3, ...)
 DIR/params.json     the run's planned parameters, when a sweep made it
 DIR/sweep.log       the sweep's attempts at this run
 and the engine's own files (LIGGGHTS: in.liggghts, screen.txt, ...).
+
+summary.json of a bed scene also holds ``analysis``: the saturation analysis
+of the whole flux series (analysis.saturation) and, from the snapshots after
+the transient, the bed exhaustion verdict (analysis.exhaustion); see
+``run_analysis``.
+
+Continuing a finished run (``continuation_base``, ``start_continuation``,
+``finish_continuation``): the continuation runs in DIR/continuation/; while
+it runs, and if it fails or is refused, the run's own files are those it had.
+When it has finished, its snapshots join the run's series, then the time
+series (the run's rows, then the new ones), the state and state.json, and
+summary.json last are replaced atomically, each in turn; a kill between those
+renames (microseconds apart) leaves a run whose series and summary disagree
+on the end time, which the next continue refuses.  A failed continuation
+keeps the run as it was, adds the failure to the summary's
+``continuation_failures`` and leaves its files in DIR/continuation.failed/.
 
 State (``run_state``): *done* when summary.json has status 'ok' and the time
 series exists (the runner writes summary.json last, atomically), *failed* when
@@ -29,19 +52,25 @@ never leaves a half-written summary.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from analysis.exhaustion import bed_exhaustion
+from analysis.saturation import detect_saturation
 from analysis.stats import blocking_error
 
-from .errors import PathError
-from .snapshots import SNAPSHOT_DIR, Snapshot, read_snapshots
+from .bed import read_bed
+from .errors import PathError, StateError
+from .scene import Scene
+from .snapshots import SNAPSHOT_DIR, Snapshot, append_series, read_snapshots
 
 SUMMARY_FILE = "summary.json"
 TIMESERIES_FILE = "timeseries.csv"
@@ -49,8 +78,16 @@ BED_FILE = "bed.csv"
 PARAMS_FILE = "params.json"
 LOG_FILE = "sweep.log"
 TIMESERIES_COLUMNS = ["t", "flux", "kinetic_energy", "rotational_energy", "collisions"]
+#: the engine's final state, saved with every run so that it can be continued
+STATE_FILES = {"edmd": "state.npz", "liggghts": "state.restart"}
+STATE_RECORD = "state.json"
+CONTINUATION_DIR = "continuation"
+FAILED_CONTINUATION_DIR = "continuation.failed"
+SEGMENT_PREFIX = "segment-"
 #: what a run writes whatever the engine: removed before a run starts again
-RESULT_FILES = (SUMMARY_FILE, TIMESERIES_FILE, BED_FILE)
+RESULT_FILES = (SUMMARY_FILE, TIMESERIES_FILE, BED_FILE, STATE_RECORD, *STATE_FILES.values())
+#: the end times of the series, the summary and the state agree to this (t0)
+TIME_MATCH = 1e-9
 
 
 # -- files -------------------------------------------------------------------
@@ -92,11 +129,14 @@ def make_folder(path: str | Path, what: str = "run folder") -> Path:
 # -- one run's files -----------------------------------------------------------
 def start_run(folder: Path) -> None:
     """Remove what a previous run left that could be mistaken for this run's
-    results (summary, time series, bed, snapshots); other files stay."""
+    results (summary, time series, bed, state, snapshots, continuations);
+    other files stay."""
     folder = Path(folder)
     for name in RESULT_FILES:
         (folder / name).unlink(missing_ok=True)
-    shutil.rmtree(folder / SNAPSHOT_DIR, ignore_errors=True)
+    for sub in [SNAPSHOT_DIR, CONTINUATION_DIR, FAILED_CONTINUATION_DIR,
+                *(p.name for p in folder.glob(SEGMENT_PREFIX + "*"))]:
+        shutil.rmtree(folder / sub, ignore_errors=True)
 
 
 def write_timeseries(folder: Path, frame: pd.DataFrame) -> None:
@@ -192,6 +232,212 @@ def second_half_mean(t: np.ndarray, values: np.ndarray) -> tuple[float, float]:
 def flux_summary(series: pd.DataFrame) -> dict:
     mean, err = second_half_mean(series["t"].to_numpy(), series["flux"].to_numpy())
     return {"mean_flux": mean, "mean_flux_err": err}
+
+
+# -- the saved state and continuing a run --------------------------------------------
+def state_file(folder: Path, engine: str) -> Path:
+    """Where a run of `engine` in `folder` saves its final state."""
+    if engine not in STATE_FILES:
+        raise ValueError(f"engine = {engine!r}: one of {', '.join(STATE_FILES)}")
+    return Path(folder) / STATE_FILES[engine]
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def record_state(folder: Path, engine: str, sim_time: float, scene: Scene,
+                 state: Path | None = None) -> None:
+    """Write state.json for the state file `state` (by default the folder's own):
+    its engine, name, checksum, time and the scene's continuation digest."""
+    state = state_file(folder, engine) if state is None else Path(state)
+    write_json(Path(folder) / STATE_RECORD,
+               {"engine": engine, "file": state_file(folder, engine).name,
+                "sha256": _sha256(state), "sim_time": float(sim_time),
+                "scene_digest": scene.continuation_digest()})
+
+
+@dataclass(frozen=True)
+class ContinuationBase:
+    """A finished run that may be continued: its summary, time series, initial
+    bed file and saved state file."""
+    folder: Path
+    summary: dict
+    series: pd.DataFrame
+    bed_file: Path
+    state_file: Path
+
+    @property
+    def sim_time(self) -> float:
+        return float(self.series["t"].iloc[-1])
+
+
+def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two nested dicts."""
+    keys = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            keys += _differences(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            keys.append(f"{prefix}{k} = {va!r} there, {vb!r} here")
+    return keys
+
+
+def continuation_base(folder: Path, scene: Scene, engine: str) -> ContinuationBase:
+    """The finished run in `folder`, checked to be continued with `scene` on
+    `engine`; StateError names the folder and what is wrong (nothing is
+    written): not a finished run, a gas, another engine, another scene (any
+    setting but run.duration and run.wall_time_limit), a missing or
+    corrupted state, or files that disagree on the run's end time."""
+    folder = Path(folder)
+    where = f"cannot continue {str(folder)!r}"
+    if not folder.is_dir():
+        raise StateError(f"{where}: no such run folder")
+    state = run_state(folder)
+    if state != "done":
+        summary = read_summary(folder)
+        why = ("its run failed: " + str(summary.get("reason", ""))[:200]) if state == "failed" \
+            else "it holds no finished run (no summary.json with status 'ok' and timeseries.csv)"
+        raise StateError(f"{where}: {why}")
+    summary = read_summary(folder)
+    if summary.get("engine") != engine:
+        raise StateError(f"{where}: it is a run of the engine {summary.get('engine')!r}, not "
+                         f"{engine!r}")
+    if scene.is_gas:
+        raise StateError(f"{where}: a gas scene is measured in one run (its equation of state "
+                         "over the second half): run it longer instead")
+    mine = _plain(scene.to_dict())
+    theirs = json.loads(json.dumps(summary.get("scene") or {}))
+    for data in (mine, theirs):
+        data.get("run", {}).pop("duration", None)
+        data.get("run", {}).pop("wall_time_limit", None)
+    differ = _differences(theirs, mine)
+    if differ:
+        raise StateError(f"{where}: it is a run of another scene ({'; '.join(differ[:4])}); "
+                         "only run.duration and run.wall_time_limit may change")
+    record = None
+    try:
+        record = read_json(folder / STATE_RECORD)
+    except (OSError, ValueError):
+        pass
+    path = state_file(folder, engine)
+    if record is None or not path.exists():
+        raise StateError(f"{where}: its saved state ({path.name} with {STATE_RECORD}) is missing")
+    if record.get("scene_digest") != scene.continuation_digest():
+        raise StateError(f"{where}: its state {path.name} was saved by another scene (digest "
+                         f"{record.get('scene_digest')}, this one {scene.continuation_digest()})")
+    if _sha256(path) != record.get("sha256"):
+        raise StateError(f"{where}: its state {path.name} is corrupted (its sha256 is not the "
+                         f"one {STATE_RECORD} recorded)")
+    series = read_timeseries(folder)
+    t_end = float(series["t"].iloc[-1]) if len(series) else math.nan
+    times = {"timeseries.csv": t_end, "summary.json": float(summary.get("sim_time", math.nan)),
+             STATE_RECORD: float(record.get("sim_time", math.nan))}
+    if not all(abs(t - t_end) <= TIME_MATCH * max(1.0, abs(t_end)) for t in times.values()):
+        raise StateError(f"{where}: its files disagree on the run's end time ("
+                         + ", ".join(f"{k} {v:.10g}" for k, v in times.items()) + " t0)")
+    return ContinuationBase(folder, summary, series, folder / BED_FILE, path)
+
+
+def start_continuation(folder: Path) -> Path:
+    """An empty DIR/continuation/ for a continuation to run in."""
+    stage = Path(folder) / CONTINUATION_DIR
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    return stage
+
+
+def discard_continuation(folder: Path, keep: bool = False) -> None:
+    """Remove DIR/continuation/, or keep it as DIR/continuation.failed/ (keep)."""
+    folder = Path(folder)
+    shutil.rmtree(folder / FAILED_CONTINUATION_DIR, ignore_errors=True)
+    if keep and (folder / CONTINUATION_DIR).exists():
+        os.replace(folder / CONTINUATION_DIR, folder / FAILED_CONTINUATION_DIR)
+    else:
+        shutil.rmtree(folder / CONTINUATION_DIR, ignore_errors=True)
+
+
+def record_continuation_failure(base: ContinuationBase, reason: str, error_type: str,
+                                traceback_text: str = "", wall_time_s: float | None = None
+                                ) -> dict:
+    """Add a failed continuation to the run's summary; the run stays finished
+    (status 'ok', its files untouched)."""
+    summary = dict(base.summary)
+    failure = {"reason": reason, "error_type": error_type, "wall_time_s": wall_time_s,
+               "at": float(base.sim_time), "folder": FAILED_CONTINUATION_DIR}
+    if traceback_text:
+        failure["traceback"] = traceback_text
+    summary["continuation_failures"] = list(summary.get("continuation_failures", [])) + [failure]
+    write_summary(base.folder, summary)
+    return summary
+
+
+def merge_series(first: pd.DataFrame, then: pd.DataFrame) -> pd.DataFrame:
+    """A run's time series followed by its continuation's rows after its end
+    (a continuation may repeat the saved time's row); a wall_s column of the
+    continuation is shifted to run on from the first part's."""
+    t_end = float(first["t"].iloc[-1])
+    new = then[then["t"] > t_end + TIME_MATCH * max(1.0, abs(t_end))].copy()
+    if "wall_s" in new.columns and "wall_s" in first.columns:
+        new["wall_s"] = new["wall_s"] + float(first["wall_s"].iloc[-1])
+    return pd.concat([first, new], ignore_index=True)
+
+
+def finish_continuation(base: ContinuationBase, engine: str, series: pd.DataFrame,
+                        summary: dict, scene: Scene) -> int:
+    """Merge the finished continuation in DIR/continuation/ into the run (the
+    order of the module notes): snapshots, the time series `series` (the
+    whole run), the state saved in the continuation folder, state.json, then
+    `summary` with the mean flux and the analysis (``run_analysis``) of the
+    whole series as written; the continuation's own remaining files (deck, screen output)
+    move to DIR/segment-NN/.  Returns NN."""
+    folder = base.folder
+    stage = folder / CONTINUATION_DIR
+    append_series(stage / SNAPSHOT_DIR, folder / SNAPSHOT_DIR, base.sim_time)
+    shutil.rmtree(stage / SNAPSHOT_DIR, ignore_errors=True)
+    write_timeseries(folder, series)
+    series = read_timeseries(folder)  # the means of the series as written, as a first run's
+    summary.update(flux_summary(series))
+    summary["analysis"] = run_analysis(folder, series)
+    staged_state = state_file(stage, engine)
+    record_state(folder, engine, float(series["t"].iloc[-1]), scene, staged_state)
+    os.replace(staged_state, state_file(folder, engine))
+    write_summary(folder, summary)
+    number = len(summary.get("segments", [])) or 2
+    if any(stage.iterdir()):
+        target = folder / f"{SEGMENT_PREFIX}{number:02d}"
+        shutil.rmtree(target, ignore_errors=True)
+        os.replace(stage, target)
+    else:
+        stage.rmdir()
+    return number
+
+
+# -- what a run measured ------------------------------------------------------------
+def run_analysis(folder: Path, series: pd.DataFrame | None = None) -> dict:
+    """The saturation analysis of a bed run's flux series (analysis.saturation:
+    t_sat, Q_s, Q_s_err, saturated, extra_time, ...) and its bed exhaustion
+    (analysis.exhaustion, from the snapshots at t >= t_sat, the box width of
+    its bed file): bed_exhausted is None, with the reason in
+    exhaustion_summary, when fewer than two snapshots lie after the transient."""
+    folder = Path(folder)
+    series = read_timeseries(folder) if series is None else series
+    sat = detect_saturation(series["t"].to_numpy(float), series["flux"].to_numpy(float))
+    row = sat.as_row()
+    snaps = read_snapshots(folder, t_min=sat.t_sat) if has_snapshots(folder) else []
+    if len(snaps) >= 2:
+        width = read_bed(folder / BED_FILE).width
+        row.update(bed_exhaustion(snaps, width, t_min=sat.t_sat).as_row())
+    else:
+        row.update({"bed_exhausted": None, "exhaustion_reason": "",
+                    "exhaustion_summary": f"not measured: {len(snaps)} snapshots after t_sat = "
+                                          f"{sat.t_sat:.4g} (run.snapshot_interval)"})
+    return row
 
 
 def _plain(obj):

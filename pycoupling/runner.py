@@ -10,6 +10,20 @@ provenance (pycoupling.provenance and the engine's version).  A
 summary with status 'ok' therefore means the run is complete.  A failed run
 writes a summary with status 'failed', its reason and its error_type (the
 class name of the EngineError subclass, pycoupling.errors), and raises.
+A bed scene's run saves the engine's final state (pycoupling.results.STATE_FILES,
+with state.json) before its summary, and its summary holds the run's
+saturation and bed-exhaustion analysis (pycoupling.results.run_analysis).
+
+Order of ``continue_run`` (``pycoupling run SCENE --continue DIR``): check that
+DIR holds a finished run of the same scene (but for run.duration and
+run.wall_time_limit) on the same engine with an intact state
+(pycoupling.results.continuation_base; a StateError, before anything is
+written); run the engine for run.duration more from that state in
+DIR/continuation/; then merge (pycoupling.results.finish_continuation): the
+time series appended, the state replaced, and the summary recomputed over the
+whole run (mean flux, analysis, timings), with one entry per part in
+``segments``.  A continuation that fails leaves the run as it was, its failure
+listed in the summary's ``continuation_failures``, and raises.
 """
 from __future__ import annotations
 
@@ -19,9 +33,12 @@ from pathlib import Path
 
 from . import __version__
 from .bed import build_bed, check_bed, check_deposition_time, read_bed, write_bed
-from .errors import EngineError
+from .errors import EngineError, StateError
 from .provenance import provenance
-from .results import (BED_FILE, flux_summary, make_folder, record_failure, start_run,
+from .results import (BED_FILE, FAILED_CONTINUATION_DIR, continuation_base,
+                      discard_continuation, finish_continuation, flux_summary, make_folder,
+                      merge_series, record_continuation_failure, record_failure, record_state,
+                      read_timeseries, run_analysis, start_continuation, start_run, state_file,
                       write_summary, write_timeseries)
 from .scene import Scene, SceneError, check_resources
 
@@ -75,8 +92,9 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
                "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
                "started_at": time.time()}
     start = time.perf_counter()
+    state = None if scene.is_gas else state_file(out, engine)
     try:
-        series, extra = run(scene, bed, out, progress)
+        series, extra = run(scene, bed, out, progress, state=state)
     except EngineError as exc:
         summary["provenance"] = _provenance(engine, out)
         record_failure(out, summary, str(exc), type(exc).__name__,
@@ -93,7 +111,61 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     summary.update(extra)
     summary["provenance"] = _provenance(engine, out)
     if not scene.is_gas:
+        # measured on the series as written, as a continuation recomputes it
+        series = read_timeseries(out)
+        record_state(out, engine, float(series["t"].iloc[-1]), scene)
         summary.update(flux_summary(series))
+        summary["analysis"] = run_analysis(out, series)
     summary["status"] = "ok"
     write_summary(out, summary)
+    return summary
+
+
+def _segment(summary: dict, t_end: float) -> dict:
+    """The part of a run that a summary describes, as an entry of ``segments``."""
+    return {"duration": (summary.get("scene") or {}).get("run", {}).get("duration"),
+            "t_end": t_end, "wall_time_s": summary.get("wall_time_s"),
+            "started_at": summary.get("started_at"), "finished_at": summary.get("finished_at")}
+
+
+def continue_run(scene: Scene, engine: str, folder: str | Path, progress: bool = False) -> dict:
+    """Extend the finished run in `folder` by scene.run.duration from its saved
+    state (module notes); returns the summary of the whole run."""
+    run = _engine(engine)
+    folder = Path(folder)
+    base = continuation_base(folder, scene, engine)
+    bed = read_bed(base.bed_file)
+    stage = start_continuation(folder)
+    started_at = time.time()
+    start = time.perf_counter()
+    try:
+        series, extra = run(scene, bed, stage, progress, resume=base.state_file,
+                            state=state_file(stage, engine))
+    except StateError:
+        discard_continuation(folder)
+        raise
+    except EngineError as exc:
+        record_continuation_failure(base, str(exc), type(exc).__name__,
+                                    wall_time_s=time.perf_counter() - start)
+        discard_continuation(folder, keep=True)
+        raise type(exc)(exc.reason, folder / FAILED_CONTINUATION_DIR,
+                        exc.first_error_line) from None
+    except Exception as exc:  # an engine bug: recorded, the run kept, then it surfaces
+        record_continuation_failure(base, f"{type(exc).__name__}: {exc}", type(exc).__name__,
+                                    traceback.format_exc(), time.perf_counter() - start)
+        discard_continuation(folder, keep=True)
+        raise
+    wall = time.perf_counter() - start
+    merged = merge_series(base.series, series)
+    t_end = float(merged["t"].iloc[-1])
+    segments = list(base.summary.get("segments") or [_segment(base.summary, base.sim_time)])
+    segments.append({"duration": scene.run.duration, "t_end": t_end, "wall_time_s": wall,
+                     "started_at": started_at, "finished_at": time.time()})
+    summary = {**base.summary, **extra}
+    summary["scene"] = scene.replace(**{"run.duration": t_end}).to_dict()
+    summary["segments"] = segments
+    summary["wall_time_s"] = sum(float(s["wall_time_s"] or 0.0) for s in segments)
+    summary["finished_at"] = segments[-1]["finished_at"]
+    summary["provenance"] = _provenance(engine, stage)
+    finish_continuation(base, engine, merged, summary, scene)
     return summary

@@ -97,6 +97,29 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def append_series(source: Path, target: Path, after: float) -> int:
+    """Move the snapshots of the folder `source` taken after time `after` to the
+    end of the series in the folder `target` (a continued run's snapshots
+    joining its first part's), renumbered after the target's last index;
+    times.csv and grains.pvd of the target are rewritten once, atomically.
+    Returns the number of snapshots moved."""
+    source, target = Path(source), Path(target)
+    new = sorted((row for row in read_times(source) if row[1] > after), key=lambda row: row[1])
+    if not new:
+        return 0
+    target.mkdir(parents=True, exist_ok=True)
+    times = read_times(target)
+    index = max((i for i, _, _ in times), default=-1)
+    for _, t, name in new:
+        index += 1
+        path = target / f"grains_{index:06d}.vtu"
+        os.replace(source / name, path)
+        times.append((index, t, path.name))
+    _write_text(target / TIMES_FILE, "".join(f"{i},{t!r},{name}\n" for i, t, name in times))
+    _write_text(target / PVD_FILE, pvd_text(times))
+    return len(new)
+
+
 def read_snapshot(path: Path, t: float = float("nan")) -> Snapshot:
     mesh = meshio.read(path)
     pd_ = mesh.point_data
@@ -107,9 +130,11 @@ def read_snapshot(path: Path, t: float = float("nan")) -> Snapshot:
                     np.ravel(pd_["asleep"]).astype(bool) if "asleep" in pd_ else None)
 
 
-def read_snapshots(run_dir: Path) -> list[Snapshot]:
-    """All snapshots of a run folder, in time order."""
+def read_snapshots(run_dir: Path, t_min: float | None = None) -> list[Snapshot]:
+    """All snapshots of a run folder in time order, or those at t >= t_min."""
     folder = Path(run_dir) / SNAPSHOT_DIR
     times = {name: t for _, t, name in read_times(folder)}
     files = sorted(folder.glob("grains_*.vtu"))
+    if t_min is not None:
+        files = [f for f in files if times.get(f.name, float("nan")) >= t_min]
     return [read_snapshot(f, times.get(f.name, float("nan"))) for f in files]

@@ -8,8 +8,10 @@ Layers, from the bottom:
   analysis     a pure library on arrays, DataFrames and paths: it imports
                nothing from pycoupling.  Below the report, pycoupling uses
                only its estimators (PURE_ESTIMATORS: the error bars of a
-               run's mean flux and of a gas's equation of state); the charts
-               and the study tables serve the report.
+               run's mean flux and of a gas's equation of state, a run's
+               saturation and bed exhaustion, which the run folder records
+               and the sweep's continuations follow); the charts and the
+               study tables serve the report.
   base         the package (its version), errors, scenes
   physics      fluid, bed, snapshots, provenance, the matched collision
                parameters (matching, matches)
@@ -45,7 +47,7 @@ LAYERS = [
     ("tools", ("pycoupling.cli", "pycoupling.__main__", "pycoupling.bench",
                "pycoupling.liggghts.bench", "pycoupling.impacts", "pycoupling.bench3d")),
 ]
-PURE_ESTIMATORS = ("analysis.stats",)
+PURE_ESTIMATORS = ("analysis.stats", "analysis.saturation", "analysis.exhaustion")
 
 
 def module_name(path: Path) -> str:

@@ -28,6 +28,10 @@ TEMPLATE_DIR = "templates"  # inside the package pycoupling.liggghts
 
 DECK_FILE = "in.liggghts"
 DATA_FILE = "bed.data"
+#: a run continued from a saved state reads it under this name in its folder, and a
+#: run that saves its state writes it under the other (pycoupling.liggghts.engine)
+RESUME_FILE = "resume.restart"
+FINAL_RESTART_FILE = "final.restart"
 SERIES_FILE = "flux.txt"
 DUMP_DIR = "dumps"  # LIGGGHTS' own dumps; pycoupling.snapshots converts them
 SNAPSHOT_PATTERN = DUMP_DIR + "/grains.*.txt"
@@ -119,17 +123,28 @@ def shortest_contact_s(scene: Scene, bed: Bed, contact: Contact) -> float:
 
 
 def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
-               surface: float | None = None) -> Deck:
+               surface: float | None = None, resume: bool = False,
+               save_state: bool = False) -> Deck:
     """The deck and data file of `scene` starting from `bed`.
 
     velocities: optional (n, 2) initial (v_x, v_y) in sqrt(g d) (tests);
-    surface: y_s in d, by default bed_surface_height of the bed.
+    surface: y_s in d, by default bed_surface_height of the bed (for a
+    continued run: of its initial bed, as in the run it continues).
+    resume: start from the restart file RESUME_FILE instead of the data file
+    (``read_restart``: grains, velocities, spins, groups, contact history and
+    the step count; everything else, the material properties included, is
+    declared again as in the first run, LIGGGHTS_NOTES.md), running
+    run.duration more; there is then no data file.  save_state: end with
+    ``write_restart FINAL_RESTART_FILE``.
     Grains are always spheres (m ~ d^3, q = 2/5): compare with event-driven
     runs of grains.mass_model = 'sphere'.
     Order: refuse what LIGGGHTS cannot run, convert units, calibrate the
     contact, count steps, then fill the templates.
     """
     check_scene(scene)
+    if resume and velocities is not None:
+        raise ValueError("a continued run starts from its saved velocities: velocities must "
+                         "be None with resume")
     units = scene_units(scene)
     contact = calibrate_contact(scene, units)
     dt, steps, output_steps, snapshot_steps = step_counts(scene, contact.t_contact_s, units)
@@ -176,14 +191,19 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
     deck = template("slab.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density),
         t0=_num(units.time_s), v0=_num(units.velocity_m_s), m0=_num(units.mass_kg),
-        data_file=DATA_FILE, skin=_num(scene.liggghts.skin * d), contact_model=contact.model,
+        start_block=f"read_restart    {RESUME_FILE}" if resume else
+        f"read_data       {DATA_FILE}", skin=_num(scene.liggghts.skin * d),
+        contact_model=contact.model,
         contact_block=contact_block.rstrip("\n"), dt=_num(dt), gravity_block=gravity.rstrip("\n"),
         drag_block=drag.rstrip("\n"),
         flux_scale=_num(units.mass_kg * L * units.velocity_m_s),
         energy_scale=_num(units.energy_j), output_steps=output_steps, series_file=SERIES_FILE,
-        dump_block=dumps, thermo_steps=thermo_steps, steps=steps)
+        dump_block=dumps, thermo_steps=thermo_steps, steps=steps,
+        restart_block=f"write_restart   {FINAL_RESTART_FILE}\n" if save_state else "")
 
-    data = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
+    files = {DECK_FILE: deck}
+    if not resume:
+        files[DATA_FILE] = _data_file(bed, units, (z_lo * d, z_hi * d), half_y * d, velocities)
     n_mobile = bed.n_mobile
     meta = {"timestep_s": dt, "steps": steps, "output_steps": output_steps,
             "snapshot_steps": snapshot_steps, "t_contact_s": contact.t_contact_s,
@@ -198,7 +218,7 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
             "not_mapped": {"grains.beta0": scene.grains.beta0, "edmd": "all ignored",
                            "note": "LIGGGHTS has no tangential restitution parameter: "
                                    "tangential spring with Coulomb limit (tangential history)"}}
-    return Deck({DECK_FILE: deck, DATA_FILE: data}, steps, dt, output_steps, snapshot_steps,
+    return Deck(files, steps, dt, output_steps, snapshot_steps,
                 thermo_steps, surface, bed.n, n_mobile, units, contact, meta)
 
 

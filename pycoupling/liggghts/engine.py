@@ -5,7 +5,8 @@
    LIGGGHTS cannot run);
 2. check before starting (RefusedError): the time step against the shortest
    expected contact duration, the box against the grain sizes and the ranks;
-3. write in.liggghts and bed.data into the run folder;
+3. write in.liggghts and bed.data into the run folder (a continued run: the
+   saved state, copied in as resume.restart, instead of bed.data);
 4. run the binary under the watchdog (pycoupling.liggghts.launch), screen
    output in screen.txt, LIGGGHTS' log in log.liggghts;
 5. read flux.txt (fix ave/time) back into scene units, and convert the
@@ -26,6 +27,8 @@ significant digits of fix ave/time.
 from __future__ import annotations
 
 import math
+import os
+import shutil
 import time
 from pathlib import Path
 
@@ -37,8 +40,8 @@ from ..errors import EngineError, RefusedError
 from ..fluid import fluid_velocity
 from ..scene import Scene
 from ..snapshots import SNAPSHOT_DIR, Snapshot, write_snapshot
-from .deck import (DECK_FILE, DUMP_DIR, MAX_TIMESTEP_RATIO, SERIES_FILE, Deck, build_deck,
-                   shortest_contact_s)
+from .deck import (DECK_FILE, DUMP_DIR, FINAL_RESTART_FILE, MAX_TIMESTEP_RATIO, RESUME_FILE,
+                   SERIES_FILE, Deck, build_deck, shortest_contact_s)
 from .launch import LOG_FILE, SCREEN_FILE, Command, watch_run
 from .parse import parse_loop_time, parse_version, read_dump, read_series
 
@@ -80,10 +83,16 @@ def blowup_limit(scene: Scene, bed: Bed, velocities: np.ndarray | None = None) -
 
 
 def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
+        resume: Path | None = None, state: Path | None = None,
         velocities: np.ndarray | None = None,
         surface: float | None = None) -> tuple[pd.DataFrame, dict]:
     """Run `scene` from `bed` in folder `out`; see the module docstring.
 
+    resume: continue from the LIGGGHTS restart file saved by an earlier run of
+    the same scene from the same bed (``state``), for run.duration more; the
+    series then holds the rows from the saved time on (its first row is the
+    saved state's), sim_time and the step count run from t = 0.  state: save
+    the final state there (a restart file).
     velocities: optional initial (v_x, v_y) of every grain in sqrt(g d);
     surface: optional bed surface y_s in d instead of the bed's measured one
     (both for tests).  Returns the time series and the summary entries.
@@ -91,10 +100,14 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    deck = build_deck(scene, bed, velocities, surface)
+    deck = build_deck(scene, bed, velocities, surface, resume=resume is not None,
+                      save_state=state is not None)
     preflight(scene, bed, deck, out)
     for name, text in deck.files.items():
         (out / name).write_text(text)
+    (out / FINAL_RESTART_FILE).unlink(missing_ok=True)
+    if resume is not None:
+        shutil.copyfile(resume, out / RESUME_FILE)
     for old in (out / DUMP_DIR).glob("grains*"):  # a previous run's dumps
         old.unlink()
     if deck.snapshot_steps:
@@ -123,14 +136,21 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
                           "line)", out, outcome.screen.strip().splitlines()[-1]
                           if outcome.screen.strip() else None)
     n_snap = _snapshots(out, deck) if deck.snapshot_steps else 0
+    if state is not None:
+        if not (out / FINAL_RESTART_FILE).exists():
+            raise EngineError(f"LIGGGHTS wrote no {FINAL_RESTART_FILE} (write_restart)", out)
+        os.replace(out / FINAL_RESTART_FILE, state)
+    if resume is not None:
+        (out / RESUME_FILE).unlink(missing_ok=True)
     wall = time.perf_counter() - start
     loop_s = loop["loop_time_s"]
     steps = deck.steps
+    total_steps = int(series["step"].iloc[-1])  # from t = 0, a continued run's earlier parts too
     extra = {
         "engine_version": parse_version(outcome.screen),
         "command": command.argv(DECK_FILE), "ranks": scene.liggghts.ranks,
-        "sim_time": steps * deck.dt_s / deck.units.time_s,
-        "events": {"steps": steps, "atoms": deck.n_atoms},
+        "sim_time": total_steps * deck.dt_s / deck.units.time_s,
+        "events": {"steps": total_steps, "atoms": deck.n_atoms},
         "events_per_second": steps / loop_s if loop_s > 0 else math.inf,
         "particle_steps_per_second": steps * deck.n_atoms / loop_s if loop_s > 0 else math.inf,
         "particle_steps_note": "all atoms, frozen bottom grains included, per second of "
