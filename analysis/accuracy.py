@@ -11,11 +11,15 @@ and makes this conservative):  sigma_e = |Q / Q_ref| sqrt((s / Q)^2 +
 
 Replicas (the reference settings on other beds, role 'replica') measure
 the spread between runs that one run's error bar misses (slow bursts of
-transport in a small box).  With replicas, the reference value is the mean
-of the reference run and its finished replicas, Q_ref = mean(q_k), with
-error max(s, rms own error) / sqrt(n), s their sample standard deviation; s
-is added in quadrature to every run's own error bar before propagating.
-Without replicas Q_ref is the reference run's Q_s and s = 0.
+transport in a small box).  The error bars are those of the flux-law points
+(analysis.replicas.combine_replicas): with replicas, Q_ref is the mean of the
+reference run and its finished replicas, with error sqrt(max(s^2, <e^2>) / n)
+(s their sample standard deviation, <e^2> their mean squared own error), and
+the bed-to-bed scatter sigma_b = sqrt(max(0, s^2 - <e^2>)) is added in
+quadrature to every run's own error bar before propagating: one run on one
+bed deviates from the mean over beds by its own noise and its bed's offset.
+(s itself would count the runs' own noise twice.)  Without replicas Q_ref is
+the reference run's Q_s and sigma_b = 0.
 
 A setting *does not change the answer* when |e| <= AGREE_Z sigma_e.  A
 setting is *accurate to tol* when |e| <= tol; *shown* accurate when also
@@ -29,6 +33,8 @@ import math
 
 import numpy as np
 import pandas as pd
+
+from .replicas import combine_replicas
 
 AGREE_Z = 2.0
 TOLERANCE = 0.05
@@ -60,20 +66,18 @@ def pareto_front(cost, error) -> np.ndarray:
 
 
 def pooled_reference(table: pd.DataFrame) -> tuple[float, float, float]:
-    """(Q_ref, its error, s) from the finished reference and replica rows of one
-    engine: with two or more, their mean, s / sqrt(n) and the sample standard
-    deviation s of one run; with one, its Q_s, its error and s = 0; nan
-    without."""
+    """(Q_ref, its error, sigma_b) from the finished reference and replica rows
+    of one engine (module notes; analysis.replicas.combine_replicas): with two
+    or more, their mean, its error and the bed-to-bed scatter; with one, its
+    Q_s, its error and sigma_b = 0; nan without."""
     rows = table[table["role"].isin(["reference", "replica"]) & (table["state"] == "done")]
-    q = rows["Q_s"].to_numpy(float)
-    q = q[np.isfinite(q)]
-    if len(q) == 0:
+    rows = rows[np.isfinite(rows["Q_s"].to_numpy(float))]
+    if len(rows) == 0:
         return math.nan, math.nan, math.nan
-    if len(q) == 1:
-        return float(q[0]), float(rows["Q_s_err"].iloc[0]), 0.0
-    spread = float(np.std(q, ddof=1))
-    own = float(np.sqrt(np.mean(np.square(rows["Q_s_err"].to_numpy(float)))))
-    return float(np.mean(q)), max(spread, own) / math.sqrt(len(q)), spread
+    est = combine_replicas(rows["Q_s"].to_numpy(float), rows["Q_s_err"].to_numpy(float))
+    if est.n == 1:
+        return est.mean, est.error, 0.0
+    return est.mean, est.error, est.bed_scatter
 
 
 def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame:
@@ -81,7 +85,7 @@ def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame
 
     points: engine, label, role ('reference', 'point' or 'replica'), folder,
     state, wall_time_s, Q_s, Q_s_err (settings, saturated and others are
-    kept).  Adds Q_ref, Q_ref_err, run_spread (s), rel_error, rel_error_err,
+    kept).  Adds Q_ref, Q_ref_err, run_spread (sigma_b), rel_error, rel_error_err,
     agrees, accurate, shown_accurate and pareto (per engine, over finished
     points and the reference; replicas are never candidates).
     """
@@ -120,8 +124,8 @@ def accuracy_table(points: pd.DataFrame, tol: float = TOLERANCE) -> pd.DataFrame
 
 
 def replica_spread(table: pd.DataFrame) -> float:
-    """Relative standard deviation of one run's Q_s, s / Q_ref, from the
-    reference and its replicas (nan: fewer than two finished)."""
+    """The relative bed-to-bed scatter sigma_b / Q_ref, from the reference and
+    its replicas (nan: fewer than two finished)."""
     rows = table[table["role"].isin(["reference", "replica"]) & (table["state"] == "done")]
     if len(rows) < 2:
         return math.nan
@@ -177,8 +181,8 @@ def engine_sentence(table: pd.DataFrame, engine: str, tol: float = TOLERANCE) ->
     if math.isfinite(spread):
         n_rep = int(((g["role"] == "replica") & np.isfinite(g["rel_error"])).sum())
         parts.append(f"; the reference settings on {n_rep + 1} beds scatter by {spread:.1%} "
-                     "(one run's standard deviation, added to every error bar; Q_ref is "
-                     "their mean)")
+                     "between beds (beyond the runs' own errors; added to every error bar; "
+                     "Q_ref is their mean)")
     same, differ = unchanged_settings(table, engine)
     parts.append("; settings that do not change the answer within "
                  f"{AGREE_Z:g} error bars: " + (", ".join(f"`{s}`" for s in same) or "none"))

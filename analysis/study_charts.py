@@ -1,5 +1,6 @@
-"""Charts of the accuracy and stability studies (matplotlib, Agg, PNG).
-Drawing only: the numbers come from analysis.accuracy and analysis.stability."""
+"""Charts of the accuracy, stability and finite-size studies (matplotlib, Agg,
+PNG).  Drawing only: the numbers come from analysis.accuracy,
+analysis.stability, analysis.replicas and the report."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -55,12 +56,31 @@ def _axis_positions(values) -> tuple[dict, list]:
     return {v: k for k, v in enumerate(distinct)}, distinct
 
 
-def stability_chart(table: pd.DataFrame, path: Path) -> Path:
+def guard_segments(cells: dict) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """The edges between grid cells whose flag differs: cells maps (i, j) grid
+    positions to True (the guard acts), False or None (unknown, no edge);
+    returns line segments ((x0, x1), (y0, y1)) on the cell boundaries."""
+    segments = []
+    for (i, j), flag in cells.items():
+        if flag is None:
+            continue
+        right, up = cells.get((i + 1, j)), cells.get((i, j + 1))
+        if right is not None and right != flag:
+            segments.append(((i + 0.5, i + 0.5), (j - 0.5, j + 0.5)))
+        if up is not None and up != flag:
+            segments.append(((i - 0.5, i + 0.5), (j + 0.5, j + 0.5)))
+    return segments
+
+
+def stability_chart(table: pd.DataFrame, path: Path, guards: dict | None = None) -> Path:
     """One panel per engine: the grid's two settings as axes (evenly spaced,
     labelled with their values), each point's outcome by colour and marker.
-    table: engine, x_key, y_key, x, y, category."""
+    table: engine, x_key, y_key, x, y, category, and optionally guard (True
+    where the project's own guard acts, False where not, None unknown): the
+    cells where it acts are shaded and the boundary is drawn dashed, labelled
+    with guards[engine] (a short text)."""
     engines = sorted(table["engine"].unique()) if len(table) else []
-    fig, axes = plt.subplots(1, max(1, len(engines)), figsize=(6 * max(1, len(engines)), 4.6),
+    fig, axes = plt.subplots(1, max(1, len(engines)), figsize=(6.5 * max(1, len(engines)), 4.8),
                              squeeze=False)
     used = set()
     for ax, engine in zip(axes[0], engines):
@@ -79,6 +99,19 @@ def stability_chart(table: pd.DataFrame, path: Path) -> Path:
                                        for v in xs])
         ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else str(v)
                                        for v in ys])
+        if "guard" in g.columns:
+            cells = {(xpos[x], ypos[y]): (None if flag is None or flag != flag else bool(flag))
+                     for x, y, flag in zip(g["x"], g["y"], g["guard"])}
+            for (i, j), flag in cells.items():
+                if flag:
+                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color="0.9", zorder=0))
+            for (sx, sy) in guard_segments(cells):
+                ax.plot(sx, sy, color="k", ls="--", lw=1.5)
+            if any(v for v in cells.values()):
+                ax.plot([], [], color="k", ls="--", lw=1.5, label="shaded, beyond the dashed "
+                        "line: " + (guards or {}).get(engine, "the project's guard acts"))
+                ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=7,
+                          frameon=False)
         ax.set_xlim(-0.5, len(xs) - 0.5)
         ax.set_ylim(-0.5, len(ys) - 0.5)
         ax.set_xlabel(g["x_key"].iloc[0])
@@ -92,5 +125,41 @@ def stability_chart(table: pd.DataFrame, path: Path) -> Path:
                for c in CATEGORIES if c in used]
     if handles:
         fig.legend(handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=8,
-                   bbox_to_anchor=(0.5, -0.08))
+                   bbox_to_anchor=(0.5, -0.16))
+    return save_figure(fig, path)
+
+
+def finite_size_chart(points: pd.DataFrame, path: Path) -> Path:
+    """Q_s per unit width against the box width (left) and the bed depth in
+    grain layers (right), one series per engine and profile, with the replica
+    counts beside the points and open symbols for points left out.
+    points: engine, profile, series ('width' or 'depth'), x, Q_s, Q_s_err,
+    n_replicas, excluded."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for ax, series, xlabel in ((axes[0], "width", "box width L / d"),
+                               (axes[1], "depth", "bed depth / grain layers (N / L)")):
+        g = points[points["series"] == series]
+        for k, ((engine, profile), s) in enumerate(g.groupby(["engine", "profile"])):
+            s = s.sort_values("x")
+            style = ENGINE_STYLE.get(engine, dict(marker="^", label=engine))
+            ls = "-" if k % 2 == 0 else "--"
+            used = s["excluded"].fillna("") == ""
+            ax.errorbar(s["x"], s["Q_s"], yerr=np.where(np.isfinite(s["Q_s_err"]),
+                                                         s["Q_s_err"], 0.0),
+                        color=style.get("color"), marker=style["marker"], ls=ls, capsize=3,
+                        label=f"{engine}, {profile}")
+            ax.plot(s["x"][~used], s["Q_s"][~used], ls="none", marker="o", ms=12, mfc="none",
+                    color="0.4")
+            for _, r in s.iterrows():
+                ax.annotate(f"{int(r['n_replicas'])}", (r["x"], r["Q_s"]), fontsize=6,
+                            xytext=(4, 4), textcoords="offset points", color=style.get("color"))
+        if series == "width" and len(g):
+            ax.set_xscale("log")
+            ax.set_xticks(sorted(g["x"].unique()), [f"{v:g}" for v in sorted(g["x"].unique())])
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("Q_s / (m / t0 d)")
+        ax.set_title(f"saturated flux against {'box width' if series == 'width' else 'bed depth'}")
+        ax.legend(fontsize=7)
+    fig.text(0.01, -0.03, "Numbers beside the points: replicas (beds) averaged; grey rings: "
+             "points left out (not saturated or bed exhausted).", fontsize=7)
     return save_figure(fig, path)

@@ -316,6 +316,10 @@ class Liggghts:
 
     t_contact: target binary contact duration in t0 (smaller is harder);
     timestep_fraction: dt = timestep_fraction * t_contact.
+    timestep_check: refuse a run whose dt exceeds 1/8 of the shortest expected
+    contact before it starts (pycoupling.liggghts.engine.preflight); false
+    lets LIGGGHTS run it, so that a stability map records LIGGGHTS' own
+    outcome there.
     contact_velocity: the impact speed, in sqrt(g d), at which a head-on Hertz
     contact of two mean grains lasts t_contact (Hertz durations vary as
     speed^(-1/5)); for Hooke, LIGGGHTS' characteristic velocity.
@@ -323,6 +327,7 @@ class Liggghts:
     contact_model: str = "hertz"
     t_contact: float = 0.01
     timestep_fraction: float = 0.05
+    timestep_check: bool = True
     contact_velocity: float = 1.0
     diameter_m: float = 1e-3
     density: float = 2650.0
@@ -339,6 +344,8 @@ class Liggghts:
                "liggghts.t_contact", self.t_contact, "a number in [1e-5, 0.5] t0")
         _check(_is_number(self.timestep_fraction) and 0 < self.timestep_fraction <= 0.5,
                "liggghts.timestep_fraction", self.timestep_fraction, "a number in (0, 0.5]")
+        _check(isinstance(self.timestep_check, bool), "liggghts.timestep_check",
+               self.timestep_check, "true or false")
         _check(_is_number(self.contact_velocity) and 1e-3 <= self.contact_velocity <= 1e3,
                "liggghts.contact_velocity", self.contact_velocity,
                "a number in [1e-3, 1e3] sqrt(g d)")

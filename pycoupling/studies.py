@@ -19,18 +19,36 @@
     x = { "liggghts.timestep_fraction" = [0.02, 0.1, 0.5] }
     y = { "liggghts.t_contact" = [0.01, 0.1] }
     reference = { "liggghts.timestep_fraction" = 0.02 }   # see below
-    set = { "run.snapshot_interval" = 10.0 }              # this engine only
+    set = { "run.snapshot_interval" = 10.0, "liggghts.timestep_check" = false }
+    replicas = [2, 3]            # every reference run also on these bed seeds
+
+    [study.size]                 # finite size: box width and bed depth, by replicas
+    u_star = { log = 0.45, parabolic = 2.5 }   # one u* per profile
+    widths = [40.0, 100.0, 200.0]  # d, at the bed depth of the profile's scene
+    layers = [4.0, 7.5, 15.0]      # bed depth at the smallest width: bed.n_grains =
+                                   # layers * width (a layer: one grain per d), rounded
+    replicas = 3                   # beds per point (a count or the bed seeds)
+    set = { "run.duration" = 120.0 }
 
 Overrides apply in the order common, profile, engine ([engine.NAME]), study
 set, study engine set, reference, then the point's own settings, then
 fluid.u_star.  An accuracy point is the reference with one `vary` setting (or
 one `variants` table) changed; `replicas = [2, 3]` adds the reference on the
-beds of those bed.seed values, whose spread shows the noise floor.  A stability point is the grid's (x, y); its
-reference run is the same point with the `reference` settings on top (for a
-grid of numerical settings only, one run; for a grid with a physical axis such
-as grains.restitution, one per value of that axis), against which its flux is
-judged.  Points with the same scene within a study are one run.  Engines not
-in the sweep's `engines` list are skipped.
+beds of those bed.seed values, whose spread shows the noise floor.  A
+stability point is the grid's (x, y); its reference run is the same point
+with the `reference` settings on top (for a grid of numerical settings only,
+one run; for a grid with a physical axis such as grains.restitution, one per
+value of that axis), against which its flux is judged; `replicas` runs every
+reference on beds of those seeds as well (role 'replica'), so that the
+judgement uses the error bars of the flux-law points (the bed-to-bed scatter
+included).  liggghts.timestep_check = false lets LIGGGHTS run the points that
+the project's own time-step check would refuse, so that their outcome is
+LIGGGHTS' own.  A finite-size point is one (profile, box width, bed depth) on
+every engine and on `replicas` beds (role 'width' or 'depth'; the point at
+the smallest width and the profile's depth is in both series): the width
+series keeps the profile scene's grains per unit width, the depth series the
+smallest width.  Points with the same scene within a study are one run.
+Engines not in the sweep's `engines` list are skipped.
 """
 from __future__ import annotations
 
@@ -38,10 +56,19 @@ import json
 from dataclasses import dataclass, field
 
 from .scene import SceneError, load_scene
-from .sweepfile import RunSpec, SweepError, SweepSpec, flatten_overrides, run_hash
+from .sweepfile import (RunSpec, SweepError, SweepSpec, flatten_overrides, replica_seeds,
+                        run_hash)
 
-ACCURACY, STABILITY = "accuracy", "stability"
-STUDIES = (ACCURACY, STABILITY)
+ACCURACY, STABILITY, SIZE = "accuracy", "stability", "size"
+STUDIES = (ACCURACY, STABILITY, SIZE)
+
+
+def is_continuable(study: str, role: str) -> bool:
+    """Whether the sweep continues a run of this study and role that its
+    saturation check finds too short: the flux-law runs and the finite-size
+    study's, whose answer is the saturated flux (the other studies compare
+    runs of one fixed length)."""
+    return (study == "" and role == "flux") or study == SIZE
 
 
 def failure_is_outcome(study: str, role: str) -> bool:
@@ -147,6 +174,8 @@ def study_points(spec: SweepSpec) -> list[StudyPoint]:
         points += _accuracy_points(spec, studies[ACCURACY])
     if STABILITY in studies:
         points += _stability_points(spec, studies[STABILITY])
+    if SIZE in studies:
+        points += _size_points(spec, studies[SIZE])
     return points
 
 
@@ -223,14 +252,23 @@ def _accuracy_points(spec, table: dict) -> list[StudyPoint]:
     return points
 
 
+def _seeds(value, key: str) -> list[int]:
+    if not isinstance(value, list) or any(not isinstance(v, int) or isinstance(v, bool) or v < 0
+                                          for v in value):
+        raise SweepError(f"{key} = {value!r}: a list of bed seeds (integers >= 0)")
+    return list(value)
+
+
 def _stability_points(spec, table: dict) -> list[StudyPoint]:
     prof, u, common = _base(spec, STABILITY, table)
     points = []
     for engine, t in _engine_tables(spec, STABILITY, table).items():
         key = f"study.{STABILITY}.{engine}"
-        extra = set(t) - {"x", "y", "reference", "set"}
+        extra = set(t) - {"x", "y", "reference", "set", "replicas"}
         if extra:
-            raise SweepError(f"{key}: unknown keys {sorted(extra)} (allowed: x, y, reference, set)")
+            raise SweepError(f"{key}: unknown keys {sorted(extra)} (allowed: x, y, reference, "
+                             "set, replicas)")
+        seeds = _seeds(t.get("replicas", []), f"{key}.replicas")
         axes = []
         for ax in ("x", "y"):
             vals = _values(t.get(ax, {}), f"{key}.{ax}")
@@ -257,6 +295,17 @@ def _stability_points(spec, table: dict) -> list[StudyPoint]:
                 points.append(StudyPoint(STABILITY, engine, "point", here, _label(here),
                                          run.folder_name, ref.folder_name, xk, yk, xv, yv,
                                          run=run, reference_hash=ref.hash))
+                ref_xy = {xk: {**here, **reference}[xk], yk: {**here, **reference}[yk]}
+                for seed in seeds:  # the reference on other beds: its error bar
+                    change = {**ref_xy, "bed.seed": seed}
+                    rep = _make_run(spec, STABILITY, prof, u, engine,
+                                    {**base, **here, **reference, "bed.seed": seed},
+                                    f"{key}.replicas at {_label(here)}", "replica")
+                    if rep.hash != ref.hash:
+                        points.append(StudyPoint(STABILITY, engine, "replica", change,
+                                                 _label(change), rep.folder_name,
+                                                 ref.folder_name, xk, yk, ref_xy[xk],
+                                                 ref_xy[yk], run=rep, reference_hash=ref.hash))
     # a reference that is also a grid point is listed once, as the point
     grid = {(p.engine, p.folder) for p in points if p.role == "point"}
     kept, seen = [], set()
@@ -267,3 +316,64 @@ def _stability_points(spec, table: dict) -> list[StudyPoint]:
         seen.add(k)
         kept.append(p)
     return kept
+
+
+def _numbers(value, key: str) -> list[float]:
+    if not isinstance(value, list) or not value or any(
+            not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0 for v in value):
+        raise SweepError(f"{key} = {value!r}: a non-empty list of numbers > 0")
+    return sorted(float(v) for v in value)
+
+
+def _size_points(spec, table: dict) -> list[StudyPoint]:
+    """The finite-size study (module notes): per profile and engine, a width
+    series at the profile scene's grains per unit width and a depth series at
+    the smallest width, each point on the replica beds; a point's reference is
+    the largest of its series on the same bed."""
+    key = f"study.{SIZE}"
+    if not isinstance(table, dict):
+        raise SweepError(f"{key} must be a table")
+    extra = set(table) - {"u_star", "widths", "layers", "replicas", "set"}
+    if extra:
+        raise SweepError(f"{key}: unknown keys {sorted(extra)} (allowed: u_star, widths, "
+                         "layers, replicas, set)")
+    profiles = {p.label: p for p in spec.profiles}
+    u_table = table.get("u_star")
+    if not isinstance(u_table, dict) or not u_table:
+        raise SweepError(f"{key}.u_star = {u_table!r}: a table of profile = u*")
+    widths = _numbers(table.get("widths"), f"{key}.widths")
+    layers = _numbers(table.get("layers"), f"{key}.layers")
+    replicas = replica_seeds(table.get("replicas", 1), f"{key}.replicas")
+    common = _flat(table.get("set"), f"{key}.set")
+    points = []
+    for label, u in u_table.items():
+        if label not in profiles:
+            raise SweepError(f"{key}.u_star.{label}: not a profile ({', '.join(sorted(profiles))})")
+        if not isinstance(u, (int, float)) or isinstance(u, bool) or u < 0:
+            raise SweepError(f"{key}.u_star.{label} = {u!r}: a number >= 0")
+        prof, u = profiles[label], float(u)
+        for engine in spec.engines:
+            base = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}), **common}
+            scene0 = _make_run(spec, SIZE, prof, u, engine, base, key, "width").scene
+            per_width = scene0.bed.n_grains / scene0.width  # grains (mean diameters) per d
+            seeds = replicas if isinstance(replicas, tuple) else \
+                tuple(scene0.bed.seed + k for k in range(replicas))
+            series = [("width", "box.width", w, w, max(1, round(per_width * w))) for w in widths]
+            series += [("depth", "bed.layers", h, widths[0], max(1, round(h * widths[0])))
+                       for h in layers]
+            for role in ("width", "depth"):
+                members = [m for m in series if m[0] == role]
+                for seed in seeds:
+                    runs = []
+                    for _, x_key, x, width, n in members:
+                        here = {"box.width": width, "bed.n_grains": n, "bed.seed": seed}
+                        runs.append((x_key, x, here, _make_run(
+                            spec, SIZE, prof, u, engine, {**base, **here},
+                            f"{key}, {label}, {_label(here)}", role)))
+                    largest = runs[-1][3]
+                    for x_key, x, here, run in runs:
+                        points.append(StudyPoint(SIZE, engine, role, {**here, "profile": label},
+                                                 f"{label} {_label(here)}", run.folder_name,
+                                                 largest.folder_name, x_key, "bed.seed", x, seed,
+                                                 run=run, reference_hash=largest.hash))
+    return points

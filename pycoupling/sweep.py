@@ -43,12 +43,22 @@ it would not fit the machine's memory or deposit its bed in time), write
 OUT/sweep.toml (a copy) and OUT/plan.json, write every params.json, classify
 the runs, submit the ones to do to dask, collect results as they complete with
 a progress bar, and record failures that never reached the runner (a worker
-that died, an engine that cannot be imported).  Killing the sweep at any
-moment loses at most the runs in progress: every finished run's summary is
-already on disk.
+that died, an engine that cannot be imported); then, with a [continuation]
+table, up to max_rounds rounds of continuations: the finished flux-law and
+finite-size runs that their saturation check (the analysis in their
+summary.json, pycoupling.results.run_analysis) finds too short are continued
+from their saved state by what the check asks for, all replicas of a point
+to the same length (analysis.saturation.continuation_plan), at most to
+max_duration.  Killing the sweep at any moment loses at most the runs and
+continuations in progress: every finished run's summary is already on disk,
+and a rerun continues what is still too short.
+
+Replicas: every flux-law point is run on the sweep file's ``replicas`` beds
+(bed.seed), each a run of its own (pycoupling.sweepfile).
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -56,11 +66,15 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
+
+from analysis.saturation import continuation_plan
+
 from .bed import check_deposition_time
-from .results import (clear_run, make_folder, record_failure, run_state, write_atomic,
-                      write_params)
+from .results import (clear_run, make_folder, read_summary, record_failure, run_state,
+                      write_atomic, write_params)
 from .scene import Scene, SceneError, check_resources, load_scene
-from .studies import failure_is_outcome, study_points, study_runs
+from .studies import failure_is_outcome, is_continuable, study_points, study_runs
 from .sweepfile import RunSpec, SweepError, SweepSpec, run_hash
 from .sweepplan import write_plan
 
@@ -75,9 +89,12 @@ def plan(spec: SweepSpec) -> list[RunSpec]:
                              **spec.per_engine.get(engine, {}), "fluid.u_star": u}
                 try:
                     scene = load_scene(prof.scene, overrides)
+                    replicas = [scene.replace(**{"bed.seed": seed})
+                                for seed in spec.bed_seeds(scene.bed.seed)]
                 except SceneError as exc:
                     raise SweepError(f"profile.{prof.label}, u* = {u:g}, {engine}: {exc}") from exc
-                runs.append(RunSpec(engine, prof.label, u, scene, run_hash(scene, engine)))
+                runs += [RunSpec(engine, prof.label, u, sc, run_hash(sc, engine))
+                         for sc in replicas]
     profiles = {p.label: p for p in spec.profiles}
     for sr in spec.study_runs:
         prof = profiles[sr.profile]
@@ -118,8 +135,10 @@ def plan_rows(spec: SweepSpec, runs: list[RunSpec]) -> tuple[list[dict], list[di
     rows = [{"folder": r.folder_name, "hash": r.hash, "engine": r.engine,
              "profile": r.profile, "fluid_profile": r.scene.fluid.profile,
              "u_star": r.u_star, "duration": r.scene.run.duration, "study": r.study,
-             "role": r.role, "pair_key": r.pair_key, "cores": cores_of(r),
-             "expected_failure": failure_is_outcome(r.study, r.role)} for r in runs]
+             "role": r.role, "pair_key": r.pair_key, "point_key": r.point_key,
+             "bed_seed": r.bed_seed, "cores": cores_of(r),
+             "expected_failure": failure_is_outcome(r.study, r.role),
+             "continuable": is_continuable(r.study, r.role)} for r in runs]
     return rows, [p.row() for p in study_points(spec)]
 
 
@@ -166,11 +185,75 @@ def _failure_base(scene: Scene, engine: str) -> dict:
     return {"scene": scene.to_dict(), "engine": engine, "recorded_by": "sweep"}
 
 
+def execute_continuation(scene: Scene, engine: str, folder: str) -> dict:
+    """The dask task of a continuation: extend the finished run in `folder` by
+    scene.run.duration (pycoupling.runner.continue_run); never raises.  A
+    failed continuation leaves the run as it was, its failure recorded in its
+    summary (continuation_failures).  Returns {folder, status, reason,
+    wall_time_s, mean_flux}."""
+    from .runner import continue_run
+
+    out = Path(folder)
+    _log(out, f"continue {engine} by {scene.run.duration:g} t0")
+    start = time.perf_counter()
+    try:
+        summary = continue_run(scene, engine, out)
+        _log(out, f"continued to {summary['sim_time']:g} t0 in "
+                  f"{time.perf_counter() - start:.2f} s")
+        return {"folder": folder, "status": "ok", "reason": "",
+                "wall_time_s": time.perf_counter() - start,
+                "mean_flux": summary.get("mean_flux")}
+    except BaseException as exc:  # noqa: BLE001 - a sweep records every failure
+        reason = f"{type(exc).__name__}: {exc}"
+        _log(out, f"continuation failed: {reason}\n{traceback.format_exc()}")
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
+        return {"folder": folder, "status": "failed", "reason": reason,
+                "wall_time_s": time.perf_counter() - start, "mean_flux": None}
+
+
+def continuations(spec: SweepSpec, runs: list[RunSpec], runs_dir: Path
+                  ) -> list[tuple[RunSpec, float]]:
+    """The finished continuable runs that their saturation check (the analysis
+    in their summaries) finds too short, each with how long to continue it:
+    analysis.saturation.continuation_plan over the replicas of each point,
+    capped at [continuation] max_duration, in whole output intervals.  A run
+    whose continuation failed at its present length is not tried again."""
+    if spec.continuation is None:
+        return []
+    rows = []
+    for k, r in enumerate(runs):
+        folder = runs_dir / r.folder_name
+        if not is_continuable(r.study, r.role) or run_state(folder) != "done":
+            continue
+        summary = read_summary(folder) or {}
+        analysis = summary.get("analysis") or {}
+        t_end = float(summary.get("sim_time", math.nan))
+        failed_here = any(abs(float(f.get("at", math.nan)) - t_end) <= 1e-9
+                          for f in summary.get("continuation_failures", []))
+        rows.append({"index": k, "point_key": r.point_key, "duration": t_end,
+                     "saturated": bool(analysis.get("saturated", True)),
+                     "extra_time": float(analysis.get("extra_time") or 0.0),
+                     "bed_exhausted": bool(analysis.get("bed_exhausted") or False),
+                     "failed_here": failed_here})
+    todo = []
+    for _, group in pd.DataFrame(rows).groupby("point_key", sort=False) if rows else []:
+        step = runs[int(group["index"].iloc[0])].scene.run.output_interval
+        planned = continuation_plan(group, spec.continuation.max_duration, keys=("point_key",),
+                                    round_to=step)
+        for _, p in planned.iterrows():
+            if p["continue_by"] > 0 and not p["failed_here"]:
+                todo.append((runs[int(p["index"])], float(p["continue_by"])))
+    return todo
+
+
 # -- the sweep -------------------------------------------------------------------
 @dataclass
 class SweepResult:
     """Folder names of the planned runs by what this call did with them;
-    outcomes: the failed runs whose failure is a measured outcome."""
+    outcomes: the failed runs whose failure is a measured outcome; continued:
+    one entry per continuation made (a run continued twice is there twice),
+    continue_failed: the continuations that failed."""
     out: Path
     runs: list[RunSpec]
     skipped: list[str] = field(default_factory=list)
@@ -178,11 +261,14 @@ class SweepResult:
     failed: list[str] = field(default_factory=list)
     kept_failed: list[str] = field(default_factory=list)
     outcomes: set[str] = field(default_factory=set)
+    continued: list[str] = field(default_factory=list)
+    continue_failed: list[str] = field(default_factory=list)
 
     @property
     def real_failures(self) -> list[str]:
-        """Failed runs (now or kept) that are failures of the sweep."""
-        return [n for n in self.failed + self.kept_failed if n not in self.outcomes]
+        """Failed runs (now or kept) and continuations that are failures of the sweep."""
+        return [n for n in self.failed + self.kept_failed + self.continue_failed
+                if n not in self.outcomes]
 
 
 def local_cluster_shape(cores: int, slot: int) -> tuple[int, int]:
@@ -232,7 +318,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
     runs_dir = make_folder(out / "runs", "sweep folder")
     write_atomic(out / "sweep.toml", spec.source_text)
     run_rows, point_rows = plan_rows(spec, runs)
-    write_plan(out, spec.name, command, run_rows, point_rows)
+    write_plan(out, spec.name, command, run_rows, point_rows,
+               None if spec.continuation is None else
+               {"max_duration": spec.continuation.max_duration,
+                "max_rounds": spec.continuation.max_rounds})
     result = SweepResult(out, runs, outcomes={row["folder"] for row in run_rows
                                               if row["expected_failure"]})
     todo = []
@@ -248,26 +337,66 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
         else:
             clear_run(folder)
             todo.append(r)
-    if todo:
-        _execute(todo, runs_dir, result, scheduler, workers, progress,
-                 initial=len(runs) - len(todo))
+    slot = max(cores_of(r) for r in runs)
+    session = _Session(scheduler, workers, slot)
+    try:
+        if todo:
+            _execute(session, todo, runs_dir, result, progress, initial=len(runs) - len(todo))
+        rounds = spec.continuation.max_rounds if spec.continuation is not None else 0
+        for k in range(rounds):
+            more = continuations(spec, runs, runs_dir)
+            if not more:
+                break
+            _execute(session, [r for r, _ in more], runs_dir, result, progress, initial=0,
+                     continue_by={r.hash: by for r, by in more}, label=f"continuations {k + 1}")
+    finally:
+        session.close()
     return result
 
 
-def _execute(todo: list[RunSpec], runs_dir: Path, result: SweepResult, scheduler, workers,
-             progress: bool, initial: int) -> None:
+class _Session:
+    """The dask client of one sweep call, started when first needed."""
+
+    def __init__(self, scheduler, workers, slot: int):
+        self.scheduler, self.workers, self.slot = scheduler, workers, slot
+        self.client = self.cluster = None
+
+    def get(self):
+        if self.client is None:
+            self.client, self.cluster = _client(self.scheduler, self.workers, self.slot)
+        return self.client
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _execute(session: _Session, todo: list[RunSpec], runs_dir: Path, result: SweepResult,
+             progress: bool, initial: int, continue_by: dict | None = None,
+             label: str = "runs") -> None:
+    """Run `todo` on dask and record the outcomes; with continue_by (run hash ->
+    t0), continue those finished runs by that much instead."""
     from distributed import as_completed
     from tqdm import tqdm
 
-    client, cluster = _client(scheduler, workers, max(cores_of(r) for r in todo))
-    bar = tqdm(total=initial + len(todo), initial=initial, unit="run", desc="runs",
+    client = session.get()
+    bar = tqdm(total=initial + len(todo), initial=initial, unit="run", desc=label,
                disable=not progress, file=sys.stderr)
     try:
         futures = {}
         for r in todo:
             folder = str(runs_dir / r.folder_name)
-            fut = client.submit(execute_run, r.scene, r.engine, folder, key=f"run-{r.hash}",
-                                pure=False, resources={"cores": cores_of(r)})
+            if continue_by is None:
+                fut = client.submit(execute_run, r.scene, r.engine, folder,
+                                    key=f"run-{r.hash}", pure=False,
+                                    resources={"cores": cores_of(r)})
+            else:
+                scene = r.scene.replace(**{"run.duration": continue_by[r.hash]})
+                fut = client.submit(execute_continuation, scene, r.engine, folder,
+                                    key=f"continue-{r.hash}-{time.time_ns()}", pure=False,
+                                    resources={"cores": cores_of(r)})
             futures[fut] = r
         n_failed = 0
         for fut in as_completed(futures):
@@ -277,18 +406,21 @@ def _execute(todo: list[RunSpec], runs_dir: Path, result: SweepResult, scheduler
                 outcome = fut.result()
             except Exception as exc:  # the worker died (KilledWorker) or the task was lost
                 reason = f"{type(exc).__name__}: {exc}"
-                record_failure(folder, _failure_base(r.scene, r.engine), reason,
-                               type(exc).__name__, traceback.format_exc())
+                if continue_by is None:
+                    record_failure(folder, _failure_base(r.scene, r.engine), reason,
+                                   type(exc).__name__, traceback.format_exc())
                 outcome = {"status": "failed", "reason": reason}
-            result.ran.append(r.folder_name)
+            if continue_by is None:
+                result.ran.append(r.folder_name)
+                failed = result.failed
+            else:
+                result.continued.append(r.folder_name)
+                failed = result.continue_failed
             if outcome["status"] != "ok":
-                result.failed.append(r.folder_name)
+                failed.append(r.folder_name)
                 n_failed += 1
                 bar.write(f"failed: {r.folder_name}: {outcome['reason'][:200]}")
             bar.set_postfix(failed=n_failed)
             bar.update(1)
     finally:
         bar.close()
-        client.close()
-        if cluster is not None:
-            cluster.close()

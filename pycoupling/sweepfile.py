@@ -10,6 +10,13 @@ A sweep file (shipped ones in pycoupling/sweeps/, used by name):
     grains.mass_model = "sphere"
     run.duration = 60.0
 
+    replicas = 3                 # beds per flux-law point: bed.seed = the scene's seed,
+                                 # +1, +2 (or a list of bed seeds, e.g. [1, 5, 9])
+
+    [continuation]               # runs that the saturation check finds too short are
+    max_duration = 480.0         # continued (t0, a run's total length at most) by
+    max_rounds = 3               # what it asks for, in at most max_rounds rounds
+
     [profile.log]                # one table per profile: base scene and u* values
     scene = "saltation-log"      # a shipped scene name or a TOML path (relative
     u_star = [0.1, 0.2, 0.3]     # to the sweep file)
@@ -25,11 +32,16 @@ A sweep file (shipped ones in pycoupling/sweeps/, used by name):
               set = { "grains.size_distribution" = "bidisperse" } }]
 
 Keys of a study table other than set and runs are left to that study's own
-code (pycoupling.studies expands ``[study.accuracy]`` and ``[study.stability]``).
+code (pycoupling.studies expands ``[study.accuracy]``, ``[study.stability]``
+and ``[study.size]``).
 
-Run folder names: <engine>-<profile>-u<u*>-<hash>, prefixed by the study's
-name for study runs, with hash the first 12 hex digits of sha256(canonical
-scene JSON + newline + engine).  Runs of the two engines whose scenes agree in
+Replicas: each flux-law point (engine, profile, u*) is run on ``replicas``
+beds, the scene's own bed.seed first; the runs of a [study.NAME] runs list
+use the scene's bed only.  Replicas of one point share its ``point_key``.
+
+Run folder names: <engine>-<profile>-u<u*>-b<bed seed>-<hash>, prefixed by the
+study's name for study runs, with hash the first 12 hex digits of
+sha256(canonical scene JSON + newline + engine).  Runs of the two engines whose scenes agree in
 everything the physics and the bed depend on (PHYSICS_TABLES) have the same
 pair_key: a cross-code pair, within one study.
 """
@@ -72,6 +84,14 @@ class StudyRunSpec:
 
 
 @dataclass(frozen=True)
+class Continuation:
+    """[continuation]: the cap on a continued run's total length (t0) and on the
+    rounds of continuations; None when the sweep continues nothing."""
+    max_duration: float
+    max_rounds: int = 3
+
+
+@dataclass(frozen=True)
 class SweepSpec:
     name: str
     engines: tuple[str, ...]
@@ -82,6 +102,14 @@ class SweepSpec:
     base_dir: Path
     study_runs: tuple[StudyRunSpec, ...] = ()
     studies: dict = field(default_factory=dict)  # raw [study.NAME] tables
+    replicas: int | tuple[int, ...] = 1  # a count, or the bed seeds themselves
+    continuation: Continuation | None = None
+
+    def bed_seeds(self, base_seed: int) -> tuple[int, ...]:
+        """The bed seeds of a flux-law point whose scene has bed.seed = base_seed."""
+        if isinstance(self.replicas, tuple):
+            return self.replicas
+        return tuple(base_seed + k for k in range(self.replicas))
 
 
 @dataclass(frozen=True)
@@ -102,9 +130,24 @@ class RunSpec:
     role: str = "flux"
 
     @property
+    def bed_seed(self) -> int:
+        return self.scene.bed.seed
+
+    @property
     def folder_name(self) -> str:
         prefix = f"{self.study}-" if self.study else ""
-        return f"{prefix}{self.engine}-{self.profile}-u{self.u_star:.4g}-{self.hash}"
+        return (f"{prefix}{self.engine}-{self.profile}-u{self.u_star:.4g}-b{self.bed_seed}-"
+                f"{self.hash}")
+
+    @property
+    def point_key(self) -> str:
+        """Equal for the replicas of one point: the engine and the scene but its
+        bed.seed, within one study."""
+        data = self.scene.to_dict()
+        data["bed"] = {k: v for k, v in data["bed"].items() if k != "seed"}
+        text = json.dumps([self.study, self.engine, data], sort_keys=True,
+                          separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     @property
     def pair_key(self) -> str:
@@ -115,8 +158,9 @@ class RunSpec:
 
     def params(self) -> dict:
         return {"engine": self.engine, "profile": self.profile, "u_star": self.u_star,
-                "hash": self.hash, "pair_key": self.pair_key, "study": self.study,
-                "role": self.role, "scene": self.scene.to_dict()}
+                "hash": self.hash, "pair_key": self.pair_key, "point_key": self.point_key,
+                "bed_seed": self.bed_seed, "study": self.study, "role": self.role,
+                "scene": self.scene.to_dict()}
 
 
 def run_hash(scene: Scene, engine: str, length: int = 12) -> str:
@@ -169,7 +213,7 @@ def load_sweep(source: str | Path) -> SweepSpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep {source}: {exc}") from exc
-    known = {"name", "engines", "set", "profile", "engine", "study"}
+    known = {"name", "engines", "set", "profile", "engine", "study", "replicas", "continuation"}
     unknown = set(data) - known
     if unknown:
         raise SweepError(f"unknown sweep keys {sorted(unknown)}: allowed are {sorted(known)}")
@@ -210,7 +254,39 @@ def load_sweep(source: str | Path) -> SweepSpec:
     name = data.get("name", path.stem)
     return SweepSpec(str(name), tuple(engines), tuple(profiles),
                      flatten_overrides(data.get("set", {}), "set"), per_engine, text, base,
-                     study_runs, studies)
+                     study_runs, studies, replica_seeds(data.get("replicas", 1), "replicas"),
+                     _continuation(data.get("continuation")))
+
+
+def replica_seeds(value: Any, key: str) -> int | tuple[int, ...]:
+    """A count of replicas (an integer >= 1) or their bed seeds (distinct
+    integers >= 0), checked."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        if value < 1:
+            raise SweepError(f"{key} = {value!r}: a count >= 1 or a list of bed seeds")
+        return value
+    if (isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool)
+                                                  and v >= 0 for v in value)):
+        if len(set(value)) != len(value):
+            raise SweepError(f"{key} = {value!r} repeats a bed seed")
+        return tuple(value)
+    raise SweepError(f"{key} = {value!r}: a count >= 1 or a non-empty list of bed seeds "
+                     "(integers >= 0)")
+
+
+def _continuation(table: Any) -> Continuation | None:
+    if table is None:
+        return None
+    if not isinstance(table, dict) or set(table) - {"max_duration", "max_rounds"}:
+        raise SweepError(f"continuation = {table!r}: a table of max_duration (t0) and "
+                         "max_rounds")
+    cap = table.get("max_duration")
+    if not isinstance(cap, (int, float)) or isinstance(cap, bool) or not cap > 0:
+        raise SweepError(f"continuation.max_duration = {cap!r}: a number > 0 (t0)")
+    rounds = table.get("max_rounds", 3)
+    if not isinstance(rounds, int) or isinstance(rounds, bool) or not 0 <= rounds <= 100:
+        raise SweepError(f"continuation.max_rounds = {rounds!r}: an integer in [0, 100]")
+    return Continuation(float(cap), rounds)
 
 
 def _study_runs(studies: dict, labels: set[str]) -> tuple[StudyRunSpec, ...]:

@@ -166,22 +166,24 @@ def test_replicas_give_the_reference_and_widen_the_error_bars():
         {"engine": "edmd", "role": "replica", "label": "bed.seed=3", "folder": "r3",
          "state": "done", "wall_time_s": 5.0, "Q_s": 0.96, "Q_s_err": 0.01}]
     table = accuracy_table(points(rows))
-    # reference 1.0 and replicas 1.04, 0.96: mean 1, s = 0.04, error 0.04 / sqrt(3)
+    # reference 1.0 and replicas 1.04, 0.96 (own errors 0.01): mean 1, s = 0.04, error
+    # 0.04 / sqrt(3); the bed scatter beyond the runs' own noise sqrt(0.04^2 - 0.01^2)
+    bed = math.sqrt(0.04 ** 2 - 0.01 ** 2)
     assert table["Q_ref"].iloc[0] == pytest.approx(1.0)
-    assert table["run_spread"].iloc[0] == pytest.approx(0.04)
+    assert table["run_spread"].iloc[0] == pytest.approx(bed)
     assert table["Q_ref_err"].iloc[0] == pytest.approx(0.04 / math.sqrt(3))
-    assert replica_spread(table) == pytest.approx(0.04)
+    assert replica_spread(table) == pytest.approx(bed)
     by = table.set_index("label")
     # 3 % off: beyond 2 sigma of the runs' own errors, within 2 sigma with the scatter
     e, s = by.loc["edmd.sleep=true", "rel_error"], by.loc["edmd.sleep=true", "rel_error_err"]
     assert e == pytest.approx(0.03)
-    assert s == pytest.approx(1.03 * math.hypot(math.hypot(0.01, 0.04) / 1.03, 0.04 / math.sqrt(3)))
+    assert s == pytest.approx(1.03 * math.hypot(math.hypot(0.01, bed) / 1.03, 0.04 / math.sqrt(3)))
     assert by.loc["edmd.sleep=true", "agrees"]
     assert by.loc["bed.seed=2", "rel_error"] == pytest.approx(0.04)
     # the cheap replicas are the reference's settings: not candidates
     assert not table[table["role"] == "replica"]["pareto"].any()
     assert cheapest_accurate(table, "edmd")["label"] == "edmd.sleep=true"
-    assert "on 3 beds scatter by 4.0%" in engine_sentence(table, "edmd")
+    assert "on 3 beds scatter by 3.9% between beds" in engine_sentence(table, "edmd")
     # a lone reference is its own Q_ref, exactly
     lone = accuracy_table(points(SYNTH[:2])).set_index("label")
     assert lone.loc["reference", "rel_error"] == 0.0 and lone.loc["reference", "run_spread"] == 0.0

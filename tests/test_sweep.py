@@ -70,7 +70,7 @@ def test_plan_hashes_names_and_pairs(tmp_path):
     runs = plan(spec)
     assert len(runs) == 4
     names = {r.folder_name for r in runs}
-    assert "edmd-log-u0.2-" + runs[0].hash in names
+    assert "edmd-log-u0.2-b1-" + runs[0].hash in names
     # the hash covers the scene and the engine; the pair key only the physics and bed
     by_u = {}
     for r in runs:
@@ -81,6 +81,38 @@ def test_plan_hashes_names_and_pairs(tmp_path):
     assert all(r.scene.grains.mass_model == "sphere" and r.scene.box.width == 10.0 for r in runs)
     # stable: the same file gives the same hashes
     assert [r.hash for r in plan(load_sweep(write_sweep(tmp_path)))] == [r.hash for r in runs]
+
+
+def test_replicas_are_beds_of_other_seeds_paired_across_engines(tmp_path):
+    """replicas = 3: every (engine, profile, u*) on the beds of seeds 1, 2, 3 (the
+    scene's own first); the replicas of a point share its point_key, each bed is a
+    cross-code pair of its own; a list gives the seeds themselves."""
+    runs = plan(load_sweep(_with(tmp_path, "replicas = 3\n")))
+    assert len(runs) == 12
+    point = [r for r in runs if r.engine == "edmd" and r.u_star == 0.2]
+    assert [r.bed_seed for r in point] == [1, 2, 3]
+    assert len({r.point_key for r in point}) == 1 and len({r.hash for r in point}) == 3
+    assert len({r.point_key for r in runs}) == 4  # 2 engines x 2 u*
+    pairs = pd.Series([r.pair_key for r in runs]).value_counts()
+    assert len(pairs) == 6 and (pairs == 2).all()  # 2 u* x 3 beds, one run per engine
+    assert "-b2-" in point[1].folder_name
+    seeds = plan(load_sweep(_with(tmp_path, "replicas = [4, 9]\n")))
+    assert sorted({r.bed_seed for r in seeds}) == [4, 9]
+    for bad, key in (("replicas = 0\n", "replicas = 0"), ("replicas = [1, 1]\n", "repeats"),
+                     ("replicas = [-1]\n", "replicas = [-1]"),
+                     ("\n[continuation]\nmax_duration = -1.0\n", "continuation.max_duration"),
+                     ("\n[continuation]\nmax_duration = 10.0\nrounds = 2\n", "continuation =")):
+        with pytest.raises(SweepError, match=key.replace("[", r"\[")):
+            load_sweep(_with(tmp_path, bad))
+
+
+def _with(tmp_path, lines: str) -> Path:
+    """The tiny sweep with top-level lines added before its tables, or a table
+    (lines starting with a newline) after them."""
+    path = write_sweep(tmp_path)
+    text = path.read_text()
+    path.write_text(text + lines if lines.startswith("\n") else lines + text)
+    return path
 
 
 def test_engine_settings_do_not_break_pairs(tmp_path):

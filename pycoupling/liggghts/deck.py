@@ -122,6 +122,16 @@ def shortest_contact_s(scene: Scene, bed: Bed, contact: Contact) -> float:
     return contact.duration_s(d_min, False, speed)
 
 
+def timestep_ratio(scene: Scene, bed: Bed) -> float:
+    """dt / (the shortest expected contact) of a run of `scene` from `bed`: the
+    quantity that the time-step check (liggghts.timestep_check) holds below
+    MAX_TIMESTEP_RATIO."""
+    units = scene_units(scene)
+    contact = calibrate_contact(scene, units)
+    dt = step_counts(scene, contact.t_contact_s, units)[0]
+    return dt / shortest_contact_s(scene, bed, contact)
+
+
 def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
                surface: float | None = None, resume: bool = False,
                save_state: bool = False) -> Deck:
@@ -208,6 +218,9 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
     meta = {"timestep_s": dt, "steps": steps, "output_steps": output_steps,
             "snapshot_steps": snapshot_steps, "t_contact_s": contact.t_contact_s,
             "timestep_over_t_contact": dt / contact.t_contact_s,
+            "timestep_over_shortest_contact": dt / shortest_contact_s(scene, bed, contact),
+            "timestep_check": {"enforced": scene.liggghts.timestep_check,
+                               "limit": MAX_TIMESTEP_RATIO},
             "youngs_modulus_pa": contact.youngs_modulus, "stiffness": contact.stiffness,
             "stiffness_units": "N/m^1.5 (Hertz: (4/3) Y* sqrt(R*))" if contact.model == "hertz"
             else "N/m (Hooke k_n)",

@@ -51,9 +51,10 @@ BLOWUP_SPEED = 20.0
 
 
 def preflight(scene: Scene, bed: Bed, deck: Deck, out: Path) -> None:
-    """Refuse a run that cannot work, before it starts (RefusedError)."""
+    """Refuse a run that cannot work, before it starts (RefusedError); the
+    time-step check only with liggghts.timestep_check (the default)."""
     shortest = shortest_contact_s(scene, bed, deck.contact)
-    if deck.dt_s > MAX_TIMESTEP_RATIO * shortest:
+    if scene.liggghts.timestep_check and deck.dt_s > MAX_TIMESTEP_RATIO * shortest:
         raise RefusedError(
             f"time step too large: dt = {deck.dt_s:.3g} s is {deck.dt_s / shortest:.3g} of the "
             f"shortest expected contact ({shortest:.3g} s: the smallest grains at "

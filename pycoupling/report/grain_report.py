@@ -1,9 +1,10 @@
 """The report section 'Grain statistics' (analysis.grain_stats) of a sweep:
 table grainstats.csv, figures figures/grains_*.png and the text.
 
-Order of ``grain_section``: pick the finished runs of the flux laws and of the
-grains study ([study.grains]) whose folders hold snapshots (other studies'
-snapshots serve those studies); for each, the end of the transient t_sat of its
+Order of ``grain_section``: pick the finished runs of the grains study
+([study.grains]) whose folders hold snapshots (the flux-law runs' snapshots
+serve their bed-exhaustion check, other studies' snapshots those studies);
+for each, the end of the transient t_sat of its
 Q(t) (analysis.saturation) starts the statistics window, then
 GrainStatistics.compute on its snapshots (``grain_statistics``); then the
 tables, the figures (one velocity-PDF
@@ -29,7 +30,7 @@ from ..results import has_snapshots, read_params, read_summary, read_timeseries,
 from ..scene import scene_from_dict
 from .markdown import md_table
 
-GRAIN_STUDIES = ("", "grains")
+GRAIN_STUDIES = ("grains",)
 
 
 def grain_statistics(folder: Path, stats: GrainStatistics | None = None,

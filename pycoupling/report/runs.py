@@ -1,6 +1,7 @@
 """The runs of a sweep as the report sees them: one row per planned run
 (plan.json) with its state and what its summary says (``collect``), and the
-saturation analysis of each finished run's Q(t) (``saturation_table``)."""
+saturation and bed-exhaustion analysis of each finished run, with the
+reason it is left out of its point if it is (``saturation_table``)."""
 from __future__ import annotations
 
 import hashlib
@@ -10,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.saturation import detect_saturation
+from analysis.saturation import continuation_plan
 
-from ..results import BED_FILE, read_summary, read_timeseries, run_state
+from ..results import BED_FILE, read_summary, run_analysis, run_state
 from ..sweepplan import SweepPlan, read_plan
 
 
@@ -24,45 +25,90 @@ def _sha(path: Path) -> str:
 
 
 COLUMNS = ["folder", "engine", "profile", "fluid_profile", "u_star", "hash", "pair_key",
-           "state", "reason", "error_type", "wall_time_s", "bed_sha", "duration", "study",
-           "role", "expected_failure"]
+           "point_key", "bed_seed", "state", "reason", "error_type", "wall_time_s", "bed_sha",
+           "duration", "planned_duration", "segments", "study", "role", "expected_failure",
+           "continuable", "mass_model"]
 
 
 def collect(out: Path, plan: SweepPlan | None = None) -> pd.DataFrame:
     """One row per planned run (plan.json, read from OUT unless given): its
     planned fields (folder, engine, profile label, fluid profile, u_star, hash,
-    pair_key, duration, study, role, expected_failure), its state, reason and
-    error_type, wall time and the hash of its bed file."""
+    pair_key, point_key, bed_seed, study, role, expected_failure, continuable),
+    its state, reason and error_type, wall time (all its parts), the hash of
+    its bed file, its length (``duration``: the summary's sim_time for a
+    finished run, continuations included; ``planned_duration``: plan.json's),
+    its number of parts (``segments``) and its grains' mass model."""
     out = Path(out)
     plan = read_plan(out) if plan is None else plan
     rows = []
     for _, r in plan.runs.iterrows():
         folder = out / "runs" / r["folder"]
         state = run_state(folder)
-        summary = read_summary(folder) if state != "missing" else None
+        summary = (read_summary(folder) if state != "missing" else None) or {}
+        duration = float(summary["sim_time"]) if state == "done" and "sim_time" in summary \
+            else float(r["duration"])
         rows.append({**{k: r[k] for k in COLUMNS if k in r}, "u_star": float(r["u_star"]),
-                     "state": state, "reason": str((summary or {}).get("reason") or ""),
-                     "error_type": str((summary or {}).get("error_type") or ""),
-                     "wall_time_s": (summary or {}).get("wall_time_s") or math.nan,
-                     "bed_sha": _sha(folder / BED_FILE)})
+                     "state": state, "reason": str(summary.get("reason") or ""),
+                     "error_type": str(summary.get("error_type") or ""),
+                     "wall_time_s": summary.get("wall_time_s") or math.nan,
+                     "bed_sha": _sha(folder / BED_FILE), "duration": duration,
+                     "planned_duration": float(r["duration"]),
+                     "segments": len(summary.get("segments") or [1]) if state == "done" else 0,
+                     "mass_model": ((summary.get("scene") or {}).get("grains") or {})
+                     .get("mass_model", "")})
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def saturation_table(out: Path, table: pd.DataFrame) -> pd.DataFrame:
+SATURATION_COLUMNS = ("Q_s", "Q_s_err", "t_sat", "saturated", "extra_time", "reasons", "n_eff",
+                      "tau_int", "bed_exhausted", "exhaustion_reason", "exhaustion_summary",
+                      "rest_layers", "bottom_moving")
+
+
+def exclusion(row) -> str:
+    """Why a run is left out of its flux-law point ('' when it counts): the bed
+    exhausted (its reason), not saturated, or not finished."""
+    if row.get("state") != "done":
+        return "run failed" if row.get("state") == "failed" else "not run"
+    if row.get("bed_exhausted") is True:
+        return str(row.get("exhaustion_reason") or "bed exhausted")
+    return "" if bool(row.get("saturated")) else "not saturated"
+
+
+def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None = None
+                     ) -> pd.DataFrame:
+    """`table` (``collect``'s rows) with each finished run's analysis: the one its
+    summary holds (pycoupling.results.run_analysis, recomputed where a summary
+    has none), ``exclude`` (``exclusion``), and with max_duration (the sweep's
+    continuation cap) what the continuation rule says of it
+    (analysis.saturation.continuation_plan: continuation, continue_by)."""
     rows = []
     for _, r in table.iterrows():
         row = r.to_dict()
         if r["state"] == "done":
+            folder = Path(out) / "runs" / r["folder"]
             try:
-                ts = read_timeseries(Path(out) / "runs" / r["folder"])
-                row.update(detect_saturation(ts["t"].to_numpy(), ts["flux"].to_numpy()).as_row())
-            except Exception as exc:  # a broken series must not stop the report
+                analysis = dict((read_summary(folder) or {}).get("analysis")
+                                or run_analysis(folder))
+                analysis.pop("duration", None)  # the series' span: the run's length is kept
+                row.update(analysis)
+            except Exception as exc:  # noqa: BLE001 - a broken run must not stop the report
                 row.update({"saturated": False, "reasons": f"analysis failed: {exc}"})
         rows.append(row)
     frame = pd.DataFrame(rows, columns=None if rows else table.columns)  # no runs: no rows
-    for col in ("Q_s", "Q_s_err", "t_sat", "saturated", "extra_time", "reasons", "n_eff",
-                "tau_int"):
+    for col in SATURATION_COLUMNS:
         if col not in frame.columns:
             frame[col] = np.nan
     frame["saturated"] = frame["saturated"].fillna(False).astype(bool)
+    frame["bed_exhausted"] = frame["bed_exhausted"].astype(object)
+    frame["exclude"] = [exclusion(row) for row in frame.to_dict("records")]
+    frame["continuation"] = ""
+    frame["continue_by"] = 0.0
+    done = frame["state"] == "done"
+    if max_duration is not None and done.any():
+        sub = frame[done].assign(bed_exhausted=frame.loc[done, "bed_exhausted"]
+                                 .map(lambda v: v is True),
+                                 extra_time=frame.loc[done, "extra_time"].fillna(0.0))
+        planned = continuation_plan(sub, max_duration, keys=("point_key",))
+        frame.loc[done, "continuation"] = planned["continuation"]
+        frame.loc[done, "continue_by"] = planned["continue_by"]
     return frame

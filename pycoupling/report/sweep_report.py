@@ -4,16 +4,25 @@ built from OUT/plan.json (pycoupling.sweepplan) and the run folders
 
 Order of ``write_report``:
 1. collect the plan's runs and their states (done, failed, missing);
-2. saturation analysis of each finished run's Q(t) (analysis.saturation)
-   -> saturation.csv;
-3. flux-law fits per engine and profile on the saturated runs
-   (analysis.fits) -> fluxlaws.csv, compared with the original study's
-   alpha (2 logarithmic, 3 parabolic), Bagnold's u*^3 and Ho et al.'s
-   u*^2 - u_t^2;
-4. cross-code pairs (same physics and bed, both engines finished)
-   -> crosscode.csv, with the ratio Q_s(edmd)/Q_s(LIGGGHTS), the difference
-   and their error bars;
-5. figures (analysis.charts), then report.md, written atomically last.
+2. each flux-law run's saturation and bed-exhaustion analysis (its
+   summary's, pycoupling.results.run_analysis), why it is left out of its
+   point if it is (``runs.exclusion``: bed exhausted, not saturated, not
+   finished), and what the continuation rule says of it -> saturation.csv;
+3. the flux-law points: the mean over each (engine, profile, u*)'s replicas
+   (beds of other seeds) with an error that holds the bed-to-bed scatter,
+   pooled over each law for the fit (analysis.replicas) -> points.csv, and
+   their Shields numbers and dimensionless fluxes for sand in air and in water
+   (analysis.dimensionless) -> dimensionless.csv;
+4. flux-law fits per engine and profile on the points that every replica
+   left in (analysis.fits: weighted least squares, profile-likelihood
+   intervals) -> fluxlaws.csv, and the comparisons with the original study's
+   alpha (2 logarithmic; 3 parabolic, quadratic near the threshold),
+   Bagnold's u*^3 and Ho et al.'s u*^2 - u_t^2 -> comparisons.csv;
+5. cross-code pairs (same physics and bed, both engines) per point
+   -> crosscode.csv: the ratio of the replica means, and the difference
+   paired bed by bed;
+6. the studies (accuracy, stability, finite size, grain statistics), the
+   figures (analysis.charts), then report.md, written atomically last.
 """
 from __future__ import annotations
 
@@ -25,7 +34,9 @@ import numpy as np
 import pandas as pd
 
 from analysis.charts import cross_code_chart, flux_law_chart, timeseries_chart
-from analysis.fits import FORM_TEXT, FORMS, fit_flux_law
+from analysis.dimensionless import FLUIDS, assumptions_text, dimensionless_table
+from analysis.fits import FORM_TEXT, ORIGINAL_STUDY_ALPHA, compare_with_references, fit_points
+from analysis.replicas import combine_replicas, pool_bed_scatter, replica_points
 
 from ..results import read_params, read_timeseries, write_atomic
 from ..sweepplan import read_plan
@@ -34,83 +45,103 @@ from .markdown import fmt, md_table, value_ci
 from .runs import collect, saturation_table
 from .study_report import study_sections
 
-REFERENCE_ALPHA = {"log": 2.0, "parabolic": 3.0}
-AGREEMENT_Z = 2.0
-MIN_SATURATED_MOVING = 4  # saturated runs with transport needed to fit on them alone  # the codes agree at a u* when |Q_e - Q_l| < 2 sigma of the difference
+AGREEMENT_Z = 2.0  # the codes agree at a u* when |Q_e - Q_l| < 2 sigma of the difference
+POINT_KEYS = ("engine", "profile", "fluid_profile", "u_star")
+#: the chart draws the free power law and the original study's fixed exponent
+CHART_FORMS = {"log": ("power", "alpha2"), "parabolic": ("power", "alpha3")}
 
 
-def flux_laws(sat: pd.DataFrame) -> pd.DataFrame:
-    """All forms for each (engine, profile), on saturated runs only."""
-    rows = []
-    for (engine, profile), g in sat[sat["state"] == "done"].groupby(["engine", "profile"]):
-        use = g[g["saturated"]]
-        basis = "saturated runs"
-        if np.count_nonzero(use["Q_s"] > 0) < MIN_SATURATED_MOVING:
-            # too few saturated runs with transport: fit all finished runs' plateaus,
-            # marked as indicative (their error bars understate the unfinished transient)
-            use, basis = g, "all finished runs (indicative: not all saturated)"
+def flux_points(sat: pd.DataFrame) -> pd.DataFrame:
+    """The flux-law points of the runs' table (step 3 of the module notes)."""
+    runs = sat[sat["state"] != "missing"]
+    if not len(runs):
+        return pd.DataFrame(columns=list(POINT_KEYS) + ["Q_s", "Q_s_err", "n_replicas",
+                                                        "n_runs", "excluded"])
+    return pool_bed_scatter(replica_points(runs, keys=POINT_KEYS)).sort_values(
+        ["profile", "engine", "u_star"]).reset_index(drop=True)
+
+
+def flux_laws(points: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    """(all forms of every law, the comparisons, {(engine, profile): {form: fit}})."""
+    rows, comparisons, fitted = [], [], {}
+    for (engine, profile), g in points.groupby(["engine", "profile"], sort=True):
         fluid_profile = g["fluid_profile"].iloc[0]
-        for form in FORMS:
-            fit = fit_flux_law(use["u_star"], use["Q_s"], use["Q_s_err"], form)
-            row = {"engine": engine, "profile": profile, "fluid_profile": fluid_profile,
-                   "n_done": len(g), "n_saturated": int(g["saturated"].sum()), "basis": basis,
-                   **fit.as_row()}
-            ref = REFERENCE_ALPHA.get(fluid_profile)
-            if form == "power" and ref is not None and fit.ok:
-                row["alpha_ref"] = ref
-                row["alpha_z"] = (fit["alpha"] - ref) / fit.error("alpha") \
-                    if fit.error("alpha") > 0 else math.nan
-                lo, hi = fit.interval("alpha")
-                row["alpha_ref_in_ci"] = bool(lo <= ref <= hi)
-                row["u_t_alpha_correlation"] = fit.correlation("u_t", "alpha")
-            rows.append(row)
-    frame = pd.DataFrame(rows)
-    if len(frame):
-        best = frame.groupby(["engine", "profile"])["aic"].transform("min")
-        frame["delta_aic"] = frame["aic"] - best
-    return frame
+        fits = fit_points(g)
+        fitted[(engine, profile)] = fits
+        used = g[g["excluded"].fillna("") == ""]
+        meta = {"engine": engine, "profile": profile, "fluid_profile": fluid_profile,
+                "n_fitted": len(used), "n_law_points": len(g),
+                "replicas": ", ".join(str(int(n)) for n in sorted(set(used["n_replicas"])))}
+        for form, fit in fits.items():
+            rows.append({**meta, **fit.as_row()})
+        comp = compare_with_references(fits, fluid_profile)
+        comparisons.append(comp.assign(engine=engine, profile=profile))
+    laws = pd.DataFrame(rows)
+    if len(laws):
+        best = laws[laws["ok"]].groupby(["engine", "profile"])["aic"].min()
+        laws["delta_aic"] = [r["aic"] - best.get((r["engine"], r["profile"]), math.nan)
+                             for _, r in laws.iterrows()]
+        ref = laws["fluid_profile"].map(ORIGINAL_STUDY_ALPHA)
+        laws["alpha_ref"] = np.where(laws["form"] == "power", ref, np.nan)
+        laws["alpha_ref_in_ci"] = [bool(r["alpha_lo"] <= r["alpha_ref"] <= r["alpha_hi"])
+                                   if r["form"] == "power" and r["ok"]
+                                   and math.isfinite(r["alpha_ref"]) else None
+                                   for _, r in laws.iterrows()]
+    comp = pd.concat(comparisons, ignore_index=True) if comparisons else pd.DataFrame()
+    return laws, comp, fitted
 
 
 def cross_code(sat: pd.DataFrame) -> pd.DataFrame:
-    """Pairs of edmd and LIGGGHTS runs with equal pair_key, both finished."""
+    """edmd against LIGGGHTS at each (profile, u*): the replica means of the
+    runs that count (``exclude`` empty), their ratio, and the difference paired
+    bed by bed (pairs of equal pair_key: one bed, two engines), combined over
+    beds as replicas are (analysis.replicas.combine_replicas).  Where an
+    engine has no run that counts, all its finished runs are compared instead
+    and ``counted`` is False (not saturated, or the bed exhausted)."""
     rows = []
-    done = sat[sat["state"] == "done"]
-    for key, g in done.groupby("pair_key"):
-        e = g[g["engine"] == "edmd"]
-        lg = g[g["engine"] == "liggghts"]
-        if len(e) != 1 or len(lg) != 1:
+    done = sat[(sat["state"] == "done") & np.isfinite(sat["Q_s"].astype(float))]
+    for (profile, u), g in done.groupby(["profile", "u_star"]):
+        e, lg = g[g["engine"] == "edmd"], g[g["engine"] == "liggghts"]
+        if not len(e) or not len(lg):
             continue
-        e, lg = e.iloc[0], lg.iloc[0]
-        qe, se, ql, sl = e["Q_s"], e["Q_s_err"], lg["Q_s"], lg["Q_s_err"]
-        diff, diff_err = qe - ql, math.hypot(se, sl)
-        if ql != 0 and qe != 0:
-            ratio = qe / ql
-            ratio_err = abs(ratio) * math.hypot(se / qe, sl / ql)
+        counted = bool((e["exclude"] == "").any() and (lg["exclude"] == "").any())
+        if counted:
+            e, lg = e[e["exclude"] == ""], lg[lg["exclude"] == ""]
+        me = combine_replicas(e["Q_s"], e["Q_s_err"])
+        ml = combine_replicas(lg["Q_s"], lg["Q_s_err"])
+        pairs = e.merge(lg, on="pair_key", suffixes=("_e", "_l"))
+        diff = combine_replicas(pairs["Q_s_e"] - pairs["Q_s_l"],
+                                np.hypot(pairs["Q_s_err_e"], pairs["Q_s_err_l"]))
+        if me.mean != 0 and ml.mean != 0:
+            ratio = me.mean / ml.mean
+            ratio_err = abs(ratio) * math.hypot(me.error / me.mean, ml.error / ml.mean)
         else:
             ratio, ratio_err = math.nan, math.nan
-        if not math.isfinite(diff_err):
-            agree = None  # an error bar is missing: undecided
-        elif diff_err > 0:
-            agree = bool(abs(diff) <= AGREEMENT_Z * diff_err)
+        if diff.n == 0 or not math.isfinite(diff.error):
+            agree = None  # no pair, or an error bar missing: undecided
+        elif diff.error > 0:
+            agree = bool(abs(diff.mean) <= AGREEMENT_Z * diff.error)
         else:
-            agree = bool(diff == 0)
-        rows.append({"profile": e["profile"], "u_star": e["u_star"], "pair_key": key,
-                     "Q_edmd": qe, "Q_edmd_err": se, "Q_liggghts": ql, "Q_liggghts_err": sl,
-                     "ratio": ratio, "ratio_err": ratio_err, "difference": diff,
-                     "difference_err": diff_err, "agree": agree,
-                     "both_saturated": bool(e["saturated"] and lg["saturated"]),
-                     "same_bed": bool(e["bed_sha"] and e["bed_sha"] == lg["bed_sha"]),
-                     "same_duration": bool(e["duration"] == lg["duration"])})
-    frame = pd.DataFrame(rows, columns=["profile", "u_star", "pair_key", "Q_edmd", "Q_edmd_err",
-                                        "Q_liggghts", "Q_liggghts_err", "ratio", "ratio_err",
-                                        "difference", "difference_err", "agree",
-                                        "both_saturated", "same_bed", "same_duration"])
+            agree = bool(diff.mean == 0)
+        rows.append({"profile": profile, "u_star": u, "Q_edmd": me.mean, "Q_edmd_err": me.error,
+                     "n_edmd": me.n, "Q_liggghts": ml.mean, "Q_liggghts_err": ml.error,
+                     "n_liggghts": ml.n, "ratio": ratio, "ratio_err": ratio_err,
+                     "difference": diff.mean, "difference_err": diff.error, "n_pairs": diff.n,
+                     "agree": agree, "counted": counted,
+                     "same_bed": bool(len(pairs) and (pairs["bed_sha_e"] != "").all()
+                                      and (pairs["bed_sha_e"] == pairs["bed_sha_l"]).all()),
+                     "same_duration": bool(len(pairs) and (pairs["duration_e"]
+                                                           == pairs["duration_l"]).all())})
+    frame = pd.DataFrame(rows, columns=["profile", "u_star", "Q_edmd", "Q_edmd_err", "n_edmd",
+                                        "Q_liggghts", "Q_liggghts_err", "n_liggghts", "ratio",
+                                        "ratio_err", "difference", "difference_err", "n_pairs",
+                                        "agree", "counted", "same_bed", "same_duration"])
     return frame.sort_values(["profile", "u_star"]).reset_index(drop=True)
 
 
-def _cross_code_text(pairs: pd.DataFrame, sat: pd.DataFrame, scene: dict | None) -> str:
+def _cross_code_text(pairs: pd.DataFrame, scene: dict | None) -> str:
     if not len(pairs):
-        return ("No cross-code pair has both runs finished: nothing to compare yet.\n")
+        return ("No point has finished runs on both engines: nothing to compare yet.\n")
     lines = []
     for profile, p in pairs.groupby("profile"):
         agree = p[p["agree"] == True]["u_star"].tolist()  # noqa: E712 - None is undecided
@@ -132,8 +163,10 @@ def _cross_code_text(pairs: pd.DataFrame, sat: pd.DataFrame, scene: dict | None)
         text += "."
         if not p["same_bed"].all():
             text += " Warning: some pairs did not start from identical bed files."
-        if not p["both_saturated"].all():
-            text += " Some pairs contain a run that has not saturated (see the saturation table)."
+        if not p["counted"].all():
+            text += (" At u* = " + ", ".join(f"{u:g}" for u in p[~p["counted"]]["u_star"])
+                     + " an engine has no saturated run on an intact bed: all finished runs "
+                     "are compared there.")
         lines.append(text)
     s = scene or {}
     lig, grains, edmd = s.get("liggghts", {}), s.get("grains", {}), s.get("edmd", {})
@@ -162,6 +195,57 @@ def _cross_code_text(pairs: pd.DataFrame, sat: pd.DataFrame, scene: dict | None)
     return "\n".join(lines) + "\n"
 
 
+def _point_table(points: pd.DataFrame, sat: pd.DataFrame) -> pd.DataFrame:
+    """The points with their saturated replicas counted and the dimensionless
+    numbers (Theta, Q*) for sand in air and in water."""
+    mass_model = (sat["mass_model"].replace("", np.nan).dropna().iloc[0]
+                  if "mass_model" in sat and sat["mass_model"].replace("", np.nan).notna().any()
+                  else "sphere")
+    frame = dimensionless_table(points, mass_model=mass_model)
+    n_sat = sat[sat["state"] == "done"].groupby(list(POINT_KEYS))["saturated"].sum()
+    frame["n_saturated"] = [int(n_sat.get(tuple(r[k] for k in POINT_KEYS), 0))
+                            for _, r in frame.iterrows()]
+    frame["replicas"] = [f"{int(r['n_replicas'])} of {int(r['n_runs'])}"
+                         for _, r in frame.iterrows()]
+    return frame
+
+
+def _law_lines(laws: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
+    lines = []
+    power = laws[laws["form"] == "power"]
+    lines += ["### Free exponent: Q_s = A (u* - u_t)^alpha", "",
+              "| engine | profile | points fitted | replicas | u_t | alpha | study's alpha | "
+              "in interval | corr(u_t, alpha) | chi2/dof | note |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for _, r in power.iterrows():
+        lines.append(f"| {r['engine']} | {r['profile']} | {r['n_fitted']} of {r['n_law_points']} | "
+                     f"{r['replicas'] or '-'} | {value_ci(r, 'u_t')} | {value_ci(r, 'alpha')} | "
+                     f"{fmt(r.get('alpha_ref'))} | {fmt(r.get('alpha_ref_in_ci'))} | "
+                     f"{fmt(r.get('u_t_alpha_correlation'))} | {fmt(r['reduced_chi2'])} | "
+                     f"{r['message'] or ''} |")
+    lines += ["", "### All forms", "",
+              "| engine | profile | law | A | u_t | alpha or u_c | chi2/dof | delta AIC |",
+              "|---|---|---|---|---|---|---|---|"]
+    for _, r in laws.iterrows():
+        third = value_ci(r, "u_c") if r["form"] == "crossover" else value_ci(r, "alpha")
+        lines.append(f"| {r['engine']} | {r['profile']} | {FORM_TEXT[r['form']]} | "
+                     f"{value_ci(r, 'A')} | {value_ci(r, 'u_t')} | {third} | "
+                     f"{fmt(r['reduced_chi2'])} | {fmt(r.get('delta_aic'))} |")
+    lines += ["", "### Against the published forms", "",
+              "`consistent`: the form is not rejected at 95 % (likelihood-ratio test against "
+              "the free power law where it is nested in it; delta AIC <= 2 where not); for "
+              "the quadratic rise near the threshold (crossover form), yes when the data "
+              "resolve a quadratic range and '-' when they neither show nor exclude one. "
+              "Table: `comparisons.csv`.", ""]
+    if len(comparisons):
+        lines.append(md_table(comparisons, ["engine", "profile", "reference", "law",
+                                            "exponent", "exponent_lo", "exponent_hi",
+                                            "p_value", "consistent", "delta_aic", "note"],
+                              ["engine", "profile", "reference", "law", "exponent", "lo", "hi",
+                               "p", "consistent", "delta AIC", "note"]))
+    return lines
+
+
 def write_report(out: str | Path) -> Path:
     """Write OUT/report.md and its tables and figures from OUT/plan.json and
     the run folders; returns the report's path."""
@@ -170,35 +254,42 @@ def write_report(out: str | Path) -> Path:
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     table = collect(out, plan)
+    cap = plan.continuation.get("max_duration")
     # study runs ([study.NAME] of the sweep) have their own sections, not the flux laws
-    sat = saturation_table(out, table[table["study"] == ""])
+    sat = saturation_table(out, table[table["study"] == ""], cap)
     write_atomic(out / "saturation.csv", sat.to_csv(index=False, float_format="%.6g"))
-    laws = flux_laws(sat)
+    points = flux_points(sat)
+    ptable = _point_table(points, sat) if len(points) else points
+    write_atomic(out / "points.csv", points.to_csv(index=False, float_format="%.6g"))
+    write_atomic(out / "dimensionless.csv", ptable.to_csv(index=False, float_format="%.6g"))
+    laws, comparisons, fitted = flux_laws(points)
     write_atomic(out / "fluxlaws.csv", laws.to_csv(index=False, float_format="%.6g"))
+    write_atomic(out / "comparisons.csv", comparisons.to_csv(index=False, float_format="%.6g"))
     pairs = cross_code(sat)
     write_atomic(out / "crosscode.csv", pairs.to_csv(index=False, float_format="%.6g"))
 
     figures = []
-    done = sat[sat["state"] == "done"]
-    for profile, g in done.groupby("profile"):
-        fits = {}
-        for engine in g["engine"].unique():
-            sel = g[(g["engine"] == engine) & g["saturated"]]
-            fits[engine] = fit_flux_law(sel["u_star"], sel["Q_s"], sel["Q_s_err"], "power")
+    mass_model = "sphere" if not len(sat) or (sat["mass_model"] != "disk").all() else "disk"
+    for profile, g in points.groupby("profile"):
+        fluid_profile = g["fluid_profile"].iloc[0]
+        fits = {engine: fitted.get((engine, profile)) for engine in g["engine"].unique()}
         figures.append(("Q_s against u*, " + profile,
                         flux_law_chart(g, fits, fig_dir / f"flux_{profile}.png",
-                                       f"saturated flux, {profile}")))
+                                       f"saturated flux, {profile}",
+                                       forms=CHART_FORMS.get(fluid_profile, ("power",)),
+                                       mass_model=mass_model)))
         examples = []
-        for engine, ge in g.groupby("engine"):
-            ge = ge.sort_values("u_star")
+        done = sat[(sat["state"] == "done") & (sat["profile"] == profile)]
+        for engine, ge in done.groupby("engine"):
+            ge = ge[ge["bed_seed"] == ge["bed_seed"].min()].sort_values("u_star")
             for idx in sorted({0, len(ge) // 2, len(ge) - 1}):
                 r = ge.iloc[idx]
                 try:
                     ts = read_timeseries(out / "runs" / r["folder"])
                 except (OSError, ValueError):
                     continue
-                examples.append((f"{engine} u*={r['u_star']:g}", ts, r["t_sat"], r["Q_s"],
-                                 bool(r["saturated"])))
+                examples.append((f"{engine} u*={r['u_star']:g} bed {r['bed_seed']}", ts,
+                                 r["t_sat"], r["Q_s"], bool(r["saturated"])))
         figures.append((f"Q(t) examples, {profile}",
                         timeseries_chart(examples, fig_dir / f"timeseries_{profile}.png",
                                          f"Q(t), {profile}")))
@@ -218,12 +309,21 @@ def write_report(out: str | Path) -> Path:
     lines.append(plan.command or f"pycoupling sweep <sweep file> --out {out}")
     lines += ["```", "",
               "Running the same command again skips finished runs, redoes missing or "
-              "broken ones (add `--retry-failed` to redo failed ones too) and rewrites "
+              "broken ones (add `--retry-failed` to redo failed ones too), continues the runs "
+              "that are still too short (up to the sweep file's cap) and rewrites "
               "this report (`pycoupling report FOLDER` rewrites it alone). The sweep file "
               "used is copied to `sweep.toml`, the plan of runs to `plan.json`.", "",
               "## Runs", "",
               f"{len(table)} planned: {counts.get('done', 0)} finished, "
-              f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing.", ""]
+              f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing. "
+              f"Wall time of the finished runs: {np.nansum(table['wall_time_s']):.0f} s "
+              "(all their parts, summed over cores).", ""]
+    continued = sat[sat["segments"] > 1]
+    if len(continued):
+        lines += [f"{len(continued)} flux-law runs were continued from their saved state "
+                  f"(each up to {int(continued['segments'].max()) - 1} times) because their "
+                  "saturation check found them too short"
+                  + (f"; the cap on a run's length is {cap:g} t0" if cap else "") + ".", ""]
     # failures of the stability map and of accuracy points are measured outcomes,
     # listed in their own sections (plan.json's expected_failure)
     failed = table[(table["state"] == "failed") & ~table["expected_failure"].astype(bool)]
@@ -235,7 +335,8 @@ def write_report(out: str | Path) -> Path:
         lines += ["Failed runs (reason; the run folder holds summary.json with the traceback, "
                   "sweep.log and the engine's own log):", ""]
         for _, r in failed.iterrows():
-            lines.append(f"- `runs/{r['folder']}`: {r['reason'].splitlines()[0][:300] if r['reason'] else '?'}")
+            reason = r["reason"].splitlines()[0][:300] if r["reason"] else "?"
+            lines.append(f"- `runs/{r['folder']}`: {reason}")
         lines.append("")
     lines += ["## Saturation", "",
               "End of the transient t_sat (start that maximises the independent samples, "
@@ -243,54 +344,81 @@ def write_report(out: str | Path) -> Path:
               "error bar), Q_s over [t_sat, end] with its error sqrt(s^2 g / n) (g from the "
               "integrated autocorrelation time, Sokal's window), n_eff = n / g. A run is not "
               "saturated when n_eff < 20, when its plateau drifts (halves differ by > 3 "
-              "sigma) or when a fitted transient outlasts 3/4 of the run; `extra_time` is "
-              "then how much longer it should run (table: `saturation.csv`).", ""]
-    lines.append(md_table(sat[sat["state"] == "done"].sort_values(["profile", "engine", "u_star"]),
-                          ["engine", "profile", "u_star", "Q_s", "Q_s_err", "t_sat", "tau_int",
-                           "n_eff", "saturated", "extra_time", "reasons"],
-                          ["engine", "profile", "u*", "Q_s", "err", "t_sat", "tau_int", "n_eff",
-                           "saturated", "extra time", "why not"]))
+              "sigma) or when a fitted transient outlasts 3/4 of the run. Such a run is "
+              "continued from its saved state by what the check asks for (all replicas of a "
+              "point to the same length), up to the cap; `continuation` says what is left. "
+              "Bed exhaustion (analysis/exhaustion.py), from the snapshots after t_sat: the "
+              "grain layers that stayed at rest (displaced by less than half a diameter "
+              "between snapshots) and the share of the bottom layer's grains that moved; a "
+              "bed with fewer than 2 layers at rest, or more than 5 % of its bottom layer "
+              "moving, is exhausted: its flux measures the bed's depth, and it is left out "
+              "of the flux laws (`left out`). Table: `saturation.csv`.", ""]
+    lines.append(md_table(sat[sat["state"] == "done"].sort_values(
+        ["profile", "engine", "u_star", "bed_seed"]),
+        ["engine", "profile", "u_star", "bed_seed", "duration", "Q_s", "Q_s_err", "t_sat",
+         "n_eff", "saturated", "rest_layers", "bottom_moving", "exclude", "continuation"],
+        ["engine", "profile", "u*", "bed", "length", "Q_s", "err", "t_sat", "n_eff",
+         "saturated", "layers at rest", "bottom moving", "left out", "continuation"]))
+    lines += ["## Flux-law points", "",
+              "Each point (engine, profile, u*) is the mean over its replicas, the same "
+              "scene on beds of other seeds (`bed` above), with an error that holds the "
+              "scatter between beds and each run's own autocorrelation error "
+              "(analysis/replicas.py: the error is sqrt(max(s^2, <e^2>) / n), s the replicas' "
+              "standard deviation, <e^2> their mean squared own error). Runs that are not "
+              "saturated or whose bed is exhausted do not count; a point with fewer than 2 "
+              "replicas that count is left out of the fits (`left out`), and shown open on "
+              "the chart. `replicas`: those that count, of all run. The fit uses the "
+              "relative bed scatter pooled over each law's well-measured points "
+              "(`Q_s_err_fit` in `points.csv`). Shields numbers Theta and dimensionless "
+              "fluxes Q* for " + assumptions_text(mass_model) + ". Tables: `points.csv`, "
+              "`dimensionless.csv`.", ""]
+    if len(ptable):
+        n_points = len(ptable)
+        n_ok = int((ptable["n_saturated"] >= 2).sum())
+        n_fit = int((ptable["excluded"].fillna("") == "").sum())
+        lines += [f"{n_ok} of {n_points} points ({100 * n_ok / n_points:.0f} %) have at "
+                  f"least 2 saturated replicas; {n_fit} are fitted.", ""]
+        air, water = (f.name for f in FLUIDS)
+        lines.append(md_table(ptable, ["engine", "profile", "u_star", "Q_s", "Q_s_err",
+                                       "replicas", "n_saturated", "bed_scatter",
+                                       f"Theta_{air}", f"Theta_{water}", f"Qstar_{air}",
+                                       f"Qstar_{water}", "excluded"],
+                              ["engine", "profile", "u*", "Q_s", "err", "replicas",
+                               "saturated", "bed scatter", f"Theta {air}", f"Theta {water}",
+                               f"Q* {air}", f"Q* {water}", "left out"]))
     lines += ["## Flux laws", "",
-              "Weighted least squares on the saturated runs of each engine and profile, "
-              f"or, where fewer than {MIN_SATURATED_MOVING} of them move, on all finished "
-              "runs (column `basis` of the table: such fits are indicative only); "
-              "95 % confidence intervals in brackets (Wald, widened by the reduced chi^2 "
-              "when above 1). The original study reports alpha = 2 (logarithmic) and "
-              "alpha = 3 (parabolic). Table: `fluxlaws.csv`; delta AIC compares forms "
-              "(0 = best).", ""]
+              "Weighted least squares of each form on the fitted points of each engine and "
+              "profile, with 95 % profile-likelihood intervals in brackets (the set of "
+              "values a likelihood-ratio test does not reject; where chi^2/dof > 1 the "
+              "errors are scaled by it, as the Particle Data Group does, and the threshold "
+              "is F(1, dof)), not Wald's symmetric ones: u_t and alpha are strongly "
+              "correlated and chi^2 is far from quadratic near the threshold "
+              "(analysis/fits.py). The original study (Osanloo 2008) reports "
+              + " and ".join(f"alpha = {a:g} ({p})" for p, a in ORIGINAL_STUDY_ALPHA.items())
+              + ", with a quadratic rise near the threshold for the parabolic one. "
+              "Table: `fluxlaws.csv`; delta AIC compares forms (0 = best).", ""]
     if len(laws):
-        power = laws[laws["form"] == "power"]
-        lines += ["### Free exponent: Q_s = A (u* - u_t)^alpha", "",
-                  "| engine | profile | basis | points | u_t | alpha | study's alpha | in CI | "
-                  "corr(u_t, alpha) | chi2/dof |", "|---|---|---|---|---|---|---|---|---|---|"]
-        for _, r in power.iterrows():
-            lines.append(f"| {r['engine']} | {r['profile']} | {r['basis']} | {r['n_points']} | "
-                         f"{value_ci(r, 'u_t')} | {value_ci(r, 'alpha')} | "
-                         f"{fmt(r.get('alpha_ref'))} | {fmt(r.get('alpha_ref_in_ci'))} | "
-                         f"{fmt(r.get('u_t_alpha_correlation'))} | {fmt(r['reduced_chi2'])} |"
-                         + ("" if r["ok"] else f" {r['message']}"))
-        lines += ["", "### All forms", "",
-                  "| engine | profile | law | A | u_t | chi2/dof | delta AIC |",
-                  "|---|---|---|---|---|---|---|"]
-        for _, r in laws.iterrows():
-            lines.append(f"| {r['engine']} | {r['profile']} | {FORM_TEXT[r['form']]} | "
-                         f"{value_ci(r, 'A')} | {value_ci(r, 'u_t')} | "
-                         f"{fmt(r['reduced_chi2'])} | {fmt(r.get('delta_aic'))} |")
+        lines += _law_lines(laws, comparisons)
         lines.append("")
     else:
         lines += ["(no finished runs to fit)", ""]
     lines += ["## Cross-code validation", "",
-              "Pairs of runs with the same grains, box, bottom, bed and fluid tables, hence "
-              "the same initial bed (checked: `same bed` compares the bed files' hashes). "
-              f"They agree at a u* when |Q_edmd - Q_LIGGGHTS| < {AGREEMENT_Z:g} sigma of the "
-              "difference. Table: `crosscode.csv`.", ""]
-    lines.append(md_table(pairs, ["profile", "u_star", "Q_edmd", "Q_edmd_err", "Q_liggghts",
-                                  "Q_liggghts_err", "ratio", "ratio_err", "agree", "same_bed",
-                                  "both_saturated"],
-                          ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
-                           "err", "agree", "same bed", "both saturated"]))
-    lines.append(_cross_code_text(pairs, sat, scene0))
-    lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
+              "Both engines at each point, from the very same beds (checked: `same bed` "
+              "compares the bed files' hashes). Q edmd and Q LIGGGHTS are the replica means "
+              "of the runs that count (`n`: their replicas); the difference is paired bed by "
+              "bed (each bed on both engines, `pairs`) and combined over beds as replicas "
+              f"are; the engines agree at a u* when |difference| < {AGREEMENT_Z:g} of its "
+              "error bars. Where an engine has no run that counts, all finished runs are "
+              "compared (`runs that count`: no). Table: `crosscode.csv`.", ""]
+    lines.append(md_table(pairs, ["profile", "u_star", "Q_edmd", "Q_edmd_err", "n_edmd",
+                                  "Q_liggghts", "Q_liggghts_err", "n_liggghts", "ratio",
+                                  "ratio_err", "difference", "difference_err", "n_pairs",
+                                  "agree", "counted", "same_bed"],
+                          ["profile", "u*", "Q edmd", "err", "n", "Q LIGGGHTS", "err", "n",
+                           "ratio", "err", "difference", "err", "pairs", "agree",
+                           "runs that count", "same bed"]))
+    lines.append(_cross_code_text(pairs, scene0))
+    lines += study_sections(out, table, plan, fig_dir)  # accuracy; failures; finite size
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
     lines += ["## Figures", ""]
     for caption, path in figures:
