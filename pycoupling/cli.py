@@ -76,7 +76,8 @@ def _sweep(args: argparse.Namespace) -> int:
     failed = result.real_failures
     outcomes = [n for n in result.failed + result.kept_failed if n in result.outcomes]
     print(f"sweep {spec.name}: {len(result.runs)} runs, {len(result.skipped)} already done, "
-          f"{len(result.ran)} run now, {len(failed)} failed -> {report}"
+          f"{len(result.ran)} run now, {len(result.continued)} continued, {len(failed)} "
+          f"failed -> {report}"
           + (f" ({len(outcomes)} runs of the accuracy and stability studies failed as "
              "measured outcomes)" if outcomes else ""))
     for name in failed:

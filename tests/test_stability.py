@@ -196,3 +196,39 @@ def test_soft_grains_get_soft_particles_in_the_deck():
         decks[t_contact] = (deck.meta["youngs_modulus_pa"], deck.files["in.liggghts"])
     assert decks[0.01][0] > SOFT_PARTICLES_PA and "soft_particles" not in decks[0.01][1]
     assert decks[0.1][0] < SOFT_PARTICLES_PA and "soft_particles  yes" in decks[0.1][1]
+
+
+@pytest.mark.liggghts
+def test_the_time_step_check_switched_off_lets_liggghts_decide(tmp_path):
+    """dt = t_contact / 2: the project's check refuses it by default (RefusedError
+    before LIGGGHTS starts); with liggghts.timestep_check = false LIGGGHTS runs it
+    and its own outcome is recorded (on this bed: grains lost within the first
+    thousand steps).  The report's guard says where the check would have acted."""
+    import shutil
+
+    if shutil.which("liggghts") is None:
+        pytest.skip("the liggghts binary is not installed")
+    from pycoupling.errors import EngineError, RefusedError
+    from pycoupling.report.study_report import guard_of
+    from pycoupling.results import write_params
+    from pycoupling.runner import run_scene
+    from pycoupling.scene import load_scene
+
+    sets = {"box.width": 10.0, "bed.n_grains": 40, "run.duration": 1.0, "fluid.u_star": 0.4,
+            "liggghts.timestep_fraction": 0.5}
+    outcomes = {}
+    for check in (True, False):
+        scene = load_scene("saltation-log", {**sets, "liggghts.timestep_check": check})
+        folder = tmp_path / str(check)
+        folder.mkdir()
+        write_params(folder, {"scene": scene.to_dict()})
+        with pytest.raises(EngineError) as err:
+            run_scene(scene, "liggghts", folder)
+        outcomes[check] = type(err.value)
+        assert guard_of("liggghts", folder)[0] is True
+        assert guard_of("liggghts", folder)[1] > 0.125
+    assert outcomes[True] is RefusedError and outcomes[False] is not RefusedError
+    fine = load_scene("saltation-log", {**sets, "liggghts.timestep_fraction": 0.02})
+    write_params(tmp_path, {"scene": fine.to_dict()})
+    (tmp_path / "bed.csv").write_text((tmp_path / "True" / "bed.csv").read_text())
+    assert guard_of("liggghts", tmp_path)[0] is False

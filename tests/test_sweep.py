@@ -265,3 +265,86 @@ def test_failing_run_is_recorded_and_does_not_stop_the_sweep(tmp_path):
     subprocess.run(cmd + ["--retry-failed"], capture_output=True, timeout=300)
     assert starts(bad) == 2 and run_state(bad) == "failed"
     assert starts(folders["logu0.2"]) == 1
+
+
+THIN = """
+name = "thin"
+engines = ["edmd"]
+replicas = 2
+[continuation]
+max_duration = 4.0
+max_rounds = 2
+[set]
+box.width = 10.0
+run.duration = 2.0
+run.output_interval = 0.05
+run.snapshot_interval = 0.25
+grains.mass_model = "sphere"
+fluid.u_star = 0.6
+[profile.deep]
+scene = "saltation-log"
+u_star = [0.6]
+set = { "bed.n_grains" = 40 }
+[profile.thin]
+scene = "saltation-log"
+u_star = [0.6]
+set = { "bed.n_grains" = 15 }
+"""
+
+
+@needs_engines
+def test_a_sweep_continues_short_runs_and_leaves_exhausted_beds_out(tmp_path):
+    """Two points at log u* = 0.6 on 10 d boxes: 4 grain layers, and 1.5 (a bed the
+    flow digs through).  Runs of 2 t0 are far too short: the deep point's replicas
+    are continued to the cap (4 t0) from their saved state, in one round; the thin
+    bed is flagged exhausted in the saturation table (from the snapshots after the
+    transient, every 0.25 t0), not continued, and left out of its point with the
+    reason."""
+    path = tmp_path / "thin.toml"
+    path.write_text(THIN)
+    out = tmp_path / "out"
+    proc = subprocess.run(sweep_cmd(path, out), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    sat = pd.read_csv(out / "saturation.csv")
+    deep, thin = sat[sat["profile"] == "deep"], sat[sat["profile"] == "thin"]
+    assert len(deep) == len(thin) == 2
+    assert (deep["duration"] == 4.0).all() and (deep["segments"] == 2).all()
+    assert not deep["bed_exhausted"].astype(bool).any()
+    assert thin["bed_exhausted"].astype(bool).all() and (thin["duration"] == 2.0).all()
+    assert thin["exclude"].str.startswith("bed exhausted: only").all()
+    for folder in deep["folder"]:
+        log = (out / "runs" / folder / "sweep.log").read_text()
+        assert log.count("continue edmd by 2 t0") == 1
+    points = pd.read_csv(out / "points.csv").set_index("profile")
+    assert points.loc["thin", "excluded"].startswith("bed exhausted")
+    assert points.loc["deep", "n_runs"] == 2
+    report = (out / "report.md").read_text()
+    assert "2 flux-law runs were continued" in report and "bed exhausted: only" in report
+    # a rerun finds nothing to do: the deep runs are at the cap, the thin ones exhausted
+    again = subprocess.run(sweep_cmd(path, out), capture_output=True, text=True, timeout=300)
+    assert "4 already done, 0 run now" in again.stdout and "0 continued" in again.stdout
+
+
+def test_the_finite_size_study_expands_into_replicated_runs(tmp_path):
+    extra = ('[study.size]\nu_star = { log = 0.3 }\nwidths = [10.0, 20.0, 40.0]\n'
+             'layers = [2.0, 8.0]\nreplicas = 2\nset = { "run.duration" = 3.0 }\n')
+    spec = load_sweep(write_sweep(tmp_path, engines=("edmd",), extra=extra))
+    from pycoupling.studies import study_points
+    pts = [p for p in study_points(spec) if p.study == "size"]
+    # widths at the flux runs' 4 grains per d (40 grains in 10 d), depths at 10 d
+    width = [p for p in pts if p.role == "width"]
+    assert sorted({(p.run.scene.box.width, p.run.scene.bed.n_grains) for p in width}) == \
+        [(10.0, 40), (20.0, 80), (40.0, 160)]
+    depth = [p for p in pts if p.role == "depth"]
+    assert sorted({(p.x, p.run.scene.bed.n_grains) for p in depth}) == [(2.0, 20), (8.0, 80)]
+    assert len(width) == 6 and len(depth) == 4  # every point on 2 beds
+    largest = {p.run.scene.bed.seed: p.run.hash for p in width if p.x == 40.0}
+    assert all(p.reference_hash == largest[p.run.scene.bed.seed] for p in width)
+    runs = plan(spec)
+    size_runs = [r for r in runs if r.study == "size"]
+    assert len(size_runs) == 10 and all(r.scene.run.duration == 3.0 for r in size_runs)
+    from pycoupling.studies import is_continuable
+    assert all(is_continuable(r.study, r.role) for r in size_runs)
+    with pytest.raises(SweepError, match="study.size.widths"):
+        plan(load_sweep(write_sweep(tmp_path, extra=extra.replace("[10.0, 20.0, 40.0]",
+                                                                  "[]"))))
