@@ -80,15 +80,20 @@ def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None 
     summary holds (pycoupling.results.run_analysis, recomputed where a summary
     has none), ``exclude`` (``exclusion``), and with max_duration (the sweep's
     continuation cap) what the continuation rule says of it
-    (analysis.saturation.continuation_plan: continuation, continue_by)."""
+    (analysis.saturation.continuation_plan: continuation, continue_by; a
+    continuation that failed at the run's present length says so)."""
     rows = []
     for _, r in table.iterrows():
         row = r.to_dict()
         if r["state"] == "done":
             folder = Path(out) / "runs" / r["folder"]
             try:
-                analysis = dict((read_summary(folder) or {}).get("analysis")
-                                or run_analysis(folder))
+                summary = read_summary(folder) or {}
+                failures = [f for f in summary.get("continuation_failures", [])
+                            if abs(float(f.get("at", math.nan)) - r["duration"]) <= 1e-9]
+                if failures:  # the sweep does not try it again at this length
+                    row["continuation_failed"] = str(failures[-1].get("reason", ""))[:200]
+                analysis = dict(summary.get("analysis") or run_analysis(folder))
                 analysis.pop("duration", None)  # the series' span: the run's length is kept
                 row.update(analysis)
             except Exception as exc:  # noqa: BLE001 - a broken run must not stop the report
@@ -111,4 +116,8 @@ def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None 
         planned = continuation_plan(sub, max_duration, keys=("point_key",))
         frame.loc[done, "continuation"] = planned["continuation"]
         frame.loc[done, "continue_by"] = planned["continue_by"]
+    if "continuation_failed" in frame.columns:
+        failed = frame["continuation_failed"].fillna("") != ""
+        frame.loc[failed, "continuation"] = "continuation failed: " + \
+            frame.loc[failed, "continuation_failed"]
     return frame

@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from analysis.accuracy import AGREE_Z, TOLERANCE, accuracy_table, engine_sentence
@@ -272,28 +271,35 @@ def size_table(frame: pd.DataFrame, tol: float = SIZE_TOLERANCE) -> pd.DataFrame
 
 
 def _size_sentence(pts: pd.DataFrame, tol: float = SIZE_TOLERANCE) -> list[str]:
+    """Per engine and profile: the smallest box width and bed depth whose Q_s lies
+    within tol of the largest's, from the points that count."""
     lines = []
     for (engine, profile), g in pts.groupby(["engine", "profile"]):
         parts = []
         for series, what, unit in (("width", "box width", " d"), ("depth", "bed depth",
                                                                   " layers")):
-            s = g[(g["series"] == series) & (g["excluded"] == "")].sort_values("x")
-            if not len(s):
-                parts.append(f"no {what} point counts")
+            s = g[g["series"] == series].sort_values("x")
+            if len(s) < 2:
                 continue
-            ok = s[s["within"] == True]  # noqa: E712
             big = s.iloc[-1]
-            if len(ok):
-                r = ok.iloc[0]
-                parts.append(f"the smallest {what} within {tol:.0%} of the largest "
-                             f"({big['x']:g}{unit}) is {r['x']:g}{unit}: ratio {r['ratio']:.3f} "
-                             f"+- {r['ratio_err']:.2g}"
-                             + (" (shown: its error bar fits inside)" if r["shown"] else
-                                " (at its central value; its error bar is wider than the "
-                                "margin)"))
-            else:
-                parts.append(f"no {what} is within {tol:.0%} of the largest's")
-        lines.append(f"- **{engine}, {profile}**: " + "; ".join(parts) + ".")
+            if big["excluded"]:
+                parts.append(f"the largest {what} ({big['x']:g}{unit}) does not count "
+                             f"({big['excluded']}): no comparison")
+                continue
+            smaller = s.iloc[:-1]
+            ok = smaller[(smaller["excluded"] == "") & (smaller["within"] == True)]  # noqa: E712
+            if not len(ok):
+                parts.append(f"no smaller {what} is within {tol:.0%} of the largest "
+                             f"({big['x']:g}{unit}) among those that count")
+                continue
+            r = ok.iloc[0]
+            parts.append(f"the smallest {what} within {tol:.0%} of the largest "
+                         f"({big['x']:g}{unit}) is {r['x']:g}{unit}: ratio {r['ratio']:.3f} "
+                         f"+- {r['ratio_err']:.2g}"
+                         + (" (shown: its error bar fits inside)" if r["shown"] else
+                            " (at its central value; its error bar is wider than the margin)"))
+        if parts:
+            lines.append(f"- **{engine}, {profile}**: " + "; ".join(parts) + ".")
     return lines
 
 
