@@ -62,10 +62,6 @@ RUN_MARGIN = 3.0
 CONTACT_STEP = 2
 #: relative travel, in d, of an event-driven pair before it touches
 EDMD_APPROACH = 0.25
-#: LIGGGHTS' largest Young's modulus in SI units without 'hard_particles yes'
-#: (src/global_properties.cpp: "youngsModulus <= 1e9 required"); short contacts
-#: (liggghts.t_contact below about 0.004 t0 for d = 1 mm) need it
-HARD_PARTICLES_PA = 1e9
 #: box width (d) of the two-grain event-driven runs
 EDMD_BOX = 10.0
 CSV_FILE = "collisions.csv"
@@ -246,7 +242,7 @@ def build_impact_deck(scene: Scene, impacts: list[Impact]) -> ImpactDeck:
     pure: nothing is written or run.  The contact block is the bed runs'
     (liggghts_inputs/contact_MODEL.in with the calibration of
     pycoupling.liggghts.units); dt = timestep_fraction * t_contact as there."""
-    from .liggghts.deck import SOFT_PARTICLES_PA, template
+    from .liggghts.deck import modulus_flag, template
     from .liggghts.units import calibrate_contact, scene_units
 
     units = scene_units(scene)
@@ -300,10 +296,7 @@ def build_impact_deck(scene: Scene, impacts: list[Impact]) -> ImpactDeck:
         youngs_modulus=f"{contact.youngs_modulus:.10g}", poisson_ratio=_num(contact.poisson_ratio),
         restitution=_num(contact.restitution_input), friction=_num(contact.friction),
         characteristic_velocity=_num(contact.characteristic_velocity_m_s))
-    if contact.youngs_modulus < SOFT_PARTICLES_PA:
-        block = "soft_particles  yes\n" + block
-    elif contact.youngs_modulus > HARD_PARTICLES_PA:
-        block = "hard_particles  yes\n" + block
+    block = modulus_flag(contact.youngs_modulus) + block
     deck = template("impact.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density), t0=_num(units.time_s),
         v0=_num(units.velocity_m_s), n_impacts=len(impacts), spacing=f"{spacing:g}",

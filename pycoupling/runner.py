@@ -7,7 +7,11 @@ does not fit the scene; make the folder and clear a previous run's results
 from it; build the initial bed (unless given) and write it as bed.csv; run
 the engine; write timeseries.csv, then summary.json last, with the
 provenance (pycoupling.provenance and the engine's version).  A
-summary with status 'ok' therefore means the run is complete.  A failed run
+summary with status 'ok' therefore means the run is complete.  The
+event-driven engine runs the scene with ``edmd.match`` applied
+(pycoupling.matching: a match fitted for other settings is refused before
+anything is written); the summary's ``match`` records what it used (None
+without a match, and always for LIGGGHTS, which ignores the [edmd] table).  A failed run
 writes a summary with status 'failed', its reason and its error_type (the
 class name of the EngineError subclass, pycoupling.errors), and raises.
 """
@@ -20,6 +24,7 @@ from pathlib import Path
 from . import __version__
 from .bed import build_bed, check_bed, check_deposition_time, read_bed, write_bed
 from .errors import EngineError
+from .matching import apply_match, match_record
 from .provenance import provenance
 from .results import (BED_FILE, flux_summary, make_folder, record_failure, start_run,
                       write_summary, write_timeseries)
@@ -59,6 +64,8 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     """
     run = _engine(engine)
     check_resources(scene)
+    match = match_record(scene) if engine == "edmd" else None
+    engine_scene = apply_match(scene) if engine == "edmd" else scene
     bed = None
     if bed_file is not None:
         bed = read_bed(bed_file)
@@ -72,11 +79,11 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
-               "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
+               "n_fixed": int(bed.n - bed.n_mobile), "match": match, "status": "running",
                "started_at": time.time()}
     start = time.perf_counter()
     try:
-        series, extra = run(scene, bed, out, progress)
+        series, extra = run(engine_scene, bed, out, progress)
     except EngineError as exc:
         summary["provenance"] = _provenance(engine, out)
         record_failure(out, summary, str(exc), type(exc).__name__,

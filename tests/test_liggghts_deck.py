@@ -24,11 +24,15 @@ DATA = Path(__file__).parent / "data"
 GOLDEN = Path(__file__).parent / "golden"
 
 
-def test_default_scene_deck_matches_golden():
+@pytest.mark.parametrize("name,overrides", [
+    ("default", {}),
+    # Y = 2.05 GPa: above LIGGGHTS' 1 GPa limit, so the deck says 'hard_particles yes'
+    ("hard", {"liggghts.t_contact": 0.002})])
+def test_scene_deck_matches_golden(name, overrides):
     """Regenerate with PYCOUPLING_UPDATE_GOLDEN=1 after a deliberate change."""
-    deck = build_deck(Scene(), read_bed(DATA / "default_bed.csv"))
+    deck = build_deck(Scene().replace(**overrides), read_bed(DATA / "default_bed.csv"))
     text = deck.files["in.liggghts"]
-    golden = GOLDEN / "default.in.liggghts"
+    golden = GOLDEN / f"{name}.in.liggghts"
     if os.environ.get("PYCOUPLING_UPDATE_GOLDEN"):
         golden.write_text(text)
     assert text == golden.read_text()

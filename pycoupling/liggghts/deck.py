@@ -39,6 +39,10 @@ MAX_TIMESTEP_RATIO = 1.0 / 8.0
 #: LIGGGHTS' smallest Young's modulus in SI units without 'soft_particles yes'
 #: (src/global_properties.cpp); below it the deck says 'soft_particles yes'.
 SOFT_PARTICLES_PA = 5e6
+#: LIGGGHTS' largest Young's modulus in SI units without 'hard_particles yes'
+#: (src/global_properties.cpp: "youngsModulus <= 1e9 required"); short contacts
+#: (liggghts.t_contact below about 0.004 t0 for d = 1 mm) need it.
+HARD_PARTICLES_PA = 1e9
 #: impact speed, in units of contact_velocity, at which the shortest Hertz
 #: contact is estimated for the time step check (durations ~ v^(-1/5)).
 CHECK_SPEED_FACTOR = 10.0
@@ -110,6 +114,21 @@ def step_counts(scene: Scene, t_contact_s: float, units: Units) -> tuple[float, 
     return dt, steps, output_steps, snap
 
 
+def modulus_flag(youngs_modulus: float) -> str:
+    """The line that lets LIGGGHTS accept this Young's modulus (Pa), or ''.
+
+    LIGGGHTS refuses Y < 5 MPa without 'soft_particles yes' and Y > 1 GPa
+    without 'hard_particles yes' (both are sanity checks for real materials,
+    not limits of the contact law); the scene's liggghts.t_contact is what
+    sets Y, so very soft grains (the stability map) and very hard ones (the
+    hard-limit study) are what the scene asked for."""
+    if youngs_modulus < SOFT_PARTICLES_PA:
+        return "soft_particles  yes\n"
+    if youngs_modulus > HARD_PARTICLES_PA:
+        return "hard_particles  yes\n"
+    return ""
+
+
 def shortest_contact_s(scene: Scene, bed: Bed, contact: Contact) -> float:
     """The shortest head-on contact expected: the smallest mobile pair at
     CHECK_SPEED_FACTOR times the reference speed (Hertz; Hooke is speed-free)."""
@@ -168,10 +187,7 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
         poisson_ratio=_num(contact.poisson_ratio),
         restitution=_num(contact.restitution_input), friction=_num(contact.friction),
         characteristic_velocity=_num(contact.characteristic_velocity_m_s))
-    if contact.youngs_modulus < SOFT_PARTICLES_PA:
-        # LIGGGHTS refuses Y < 5 MPa in SI units unless told: soft grains (a large
-        # liggghts.t_contact, the stability map) are what the scene asked for
-        contact_block = "soft_particles  yes\n" + contact_block
+    contact_block = modulus_flag(contact.youngs_modulus) + contact_block
     thermo_steps = output_steps
     deck = template("slab.in").substitute(
         scene_name=scene.name, d=_num(d), density=_num(units.density),
