@@ -104,6 +104,19 @@ def _fit(t: np.ndarray, q: np.ndarray, err: np.ndarray, degree: int) -> HardLimi
                      dof, p_value, scaled)
 
 
+def limit_weights(t_contact, q_s_err, degree: int) -> np.ndarray:
+    """The hard limit as a linear estimator: c_0 = sum_k a_k Q_k, with a the
+    first row of (X^T W X)^-1 X^T W for the weights W = 1 / err^2 and the
+    polynomial of that degree.  A quantity that shares the measurements with
+    c_0 (such as c_0 / Q_s(t) at one of the fitted durations) needs them for
+    its error."""
+    t = np.asarray(t_contact, float).ravel()
+    err = np.asarray(q_s_err, float).ravel()
+    X = np.vander(t, int(degree) + 1, increasing=True)
+    w = 1.0 / err ** 2
+    return (np.linalg.inv(X.T @ (w[:, None] * X)) @ (X.T * w))[0]
+
+
 def extrapolate_hard_limit(t_contact, q_s, q_s_err, degree: int | str = "auto") -> HardLimit:
     """Q_s(t_contact) measured at three or more durations (any unit of time;
     the coefficients are in that unit), extrapolated to t_contact -> 0 (see

@@ -37,6 +37,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
+from .crosscode import crosscode_points
 from .scene import SceneError, load_scene
 from .sweepfile import RunSpec, SweepError, SweepSpec, flatten_overrides, run_hash
 
@@ -140,14 +141,15 @@ def _make_run(spec, study, prof, u, engine, overrides, key, role):
 
 
 def study_points(spec: SweepSpec) -> list[StudyPoint]:
-    """Every point of the sweep's accuracy and stability studies (module notes)."""
+    """Every point of the sweep's accuracy and stability studies (module notes),
+    then those of the cross-code studies (pycoupling.crosscode.CrossPoint)."""
     studies = getattr(spec, "studies", {}) or {}
     points: list[StudyPoint] = []
     if ACCURACY in studies:
         points += _accuracy_points(spec, studies[ACCURACY])
     if STABILITY in studies:
         points += _stability_points(spec, studies[STABILITY])
-    return points
+    return points + crosscode_points(spec)  # [study.matched], [study.hard_limit]
 
 
 def study_runs(spec: SweepSpec) -> list[RunSpec]:

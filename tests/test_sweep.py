@@ -113,7 +113,8 @@ def test_shipped_sweeps_plan(name):
     # every u* on both engines, as cross-code pairs (the accuracy and stability
     # studies vary one engine's own settings: no pairs)
     keys = pd.Series([r.pair_key for r in runs
-                      if r.study not in ("accuracy", "stability")]).value_counts()
+                      if r.study not in ("accuracy", "stability", "matched", "hard_limit")]
+                      ).value_counts()
     assert (keys == 2).all()
 
 

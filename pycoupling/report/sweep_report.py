@@ -29,6 +29,7 @@ from analysis.fits import FORM_TEXT, FORMS, fit_flux_law
 
 from ..results import read_params, read_timeseries, write_atomic
 from ..sweepplan import read_plan
+from .crosscode_report import crosscode_section
 from .grain_report import grain_section
 from .markdown import fmt, md_table, value_ci
 from .runs import collect, saturation_table
@@ -290,6 +291,7 @@ def write_report(out: str | Path) -> Path:
                           ["profile", "u*", "Q edmd", "err", "Q LIGGGHTS", "err", "ratio",
                            "err", "agree", "same bed", "both saturated"]))
     lines.append(_cross_code_text(pairs, sat, scene0))
+    lines += crosscode_section(out, table, plan, fig_dir)  # '## Why the engines differ'
     lines += study_sections(out, table, plan, fig_dir)  # speed against accuracy; failures
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
     lines += ["## Figures", ""]
