@@ -16,7 +16,7 @@ def hard_limit_chart(panels: list, path: Path) -> Path:
     """Q_s of LIGGGHTS against t_contact with its extrapolation to 0, and
     edmd's fluxes as bands, one panel per profile.  panels: dicts with
     title; points (t_contact, Q_s, Q_s_err: means over beds); beds (seed,
-    t_contact, Q_s: one run each, drawn faint); limit (coefficients, or
+    t_contact, Q_s: one run each, each bed's drawn as a faint line); limit (coefficients, or
     None: the line of the means); hard (value, error: the mean of the beds'
     limits, drawn at t = 0); edmd ({variant: (mean, error)}); t_scene."""
     fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(5.5 * max(1, len(panels)), 4.2),
@@ -25,8 +25,9 @@ def hard_limit_chart(panels: list, path: Path) -> Path:
         pts = p["points"]
         beds = p.get("beds")
         if beds is not None and len(beds):
-            ax.plot(beds["t_contact"], beds["Q_s"], ls="none", marker=".", color="tab:red",
-                    alpha=0.35, label="LIGGGHTS, one bed each")
+            for k, (_, b) in enumerate(beds.sort_values("t_contact").groupby("seed")):
+                ax.plot(b["t_contact"], b["Q_s"], ls="-", lw=0.6, marker=".", color="tab:red",
+                        alpha=0.35, label="LIGGGHTS, each bed" if k == 0 else None)
         st = ENGINE_STYLE["liggghts"]
         ax.errorbar(pts["t_contact"], pts["Q_s"], yerr=pts["Q_s_err"], ls="none", capsize=3,
                     color=st["color"], marker=st["marker"], label="LIGGGHTS, mean over beds")

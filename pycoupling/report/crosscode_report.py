@@ -136,7 +136,8 @@ def _verdict_text(profile: str, u: float, verdict, t_scene: float, checks: pd.Da
     n = int(rows["n_beds"].max()) if len(rows) else 0
     dof = max(n - 1, 0)
     lines = [f"**{profile}, u* = {u:g}** ({n} beds; ± one sigma with the bed-to-bed scatter, "
-             f"then the {CONFIDENCE:.0%} interval, Student t with {dof} degrees of freedom):", ""]
+             f"then the {CONFIDENCE:.0%} interval, Student t with {dof} degree"
+             f"{'' if dof == 1 else 's'} of freedom):", ""]
     forms = (("scene", "as the scene sets them"), ("matched", "with matched collision parameters"),
              ("hard", "against LIGGGHTS' extrapolated hard limit"))
     for name, text in forms:
@@ -149,19 +150,22 @@ def _verdict_text(profile: str, u: float, verdict, t_scene: float, checks: pd.Da
         if name not in rows.index:
             continue
         r = rows.loc[name]
-        what = {"rule": "the collision rule, Walton's with the scene's (r, mu, beta0) against the "
-                        "rule fitted to LIGGGHTS' impacts (edmd alone)",
-                "softness": f"the softness of LIGGGHTS' grains, its hard limit against "
-                            f"t_contact = {t_scene:g} t0 (LIGGGHTS alone)"}.get(
-            name, f"the edmd variant '{name[len('variant_'):]}' against the matched rule")
+        variant = name[len("variant_"):]
+        what = {"rule": "**Collision rule**, F_rule = Q_own / Q_m (edmd alone: Walton's rule "
+                        "with the scene's r, mu, beta0 against the rule fitted to LIGGGHTS' "
+                        "binary impacts)",
+                "softness": f"**Softness**, F_soft = Q_L(0) / Q_L({t_scene:g}) (LIGGGHTS alone: "
+                            "its hard limit against its grains at the scene's t_contact)"}.get(
+            name, f"**edmd variant '{variant}'**, Q_{variant} / Q_m (the matched rule with the "
+                  "variant's settings against the matched rule)")
         if r["verdict"] == "measured":
-            effect = f"a measured cause: it changes the ratio by {r['value'] - 1:+.0%}"
+            effect = f"a measured cause, {r['value'] - 1:+.0%}"
         elif r["verdict"] == "not resolved":
             bound = max(abs(r["lo"] - 1), abs(r["hi"] - 1))
-            effect = f"not resolved: its effect is within ±{bound:.0%}"
+            effect = f"not resolved: within ±{bound:.0%}"
         else:
             effect = "undecided (fewer than two beds)"
-        lines.append(f"- {r['text']} = {_interval(r)}: {what}; {effect}.")
+        lines.append(f"- {what} = {_interval(r)}: {effect}.")
     if "hard" in rows.index:
         r = rows.loc["hard"]
         if r["verdict"] == "unexplained":
@@ -238,7 +242,8 @@ def _verdict_part(out: Path, frame: pd.DataFrame, fig_dir: Path, found: dict) ->
                    & (frame["u_star"] == u) & (frame["engine"] == LIGGGHTS)
                    & (frame["role"] == REPLICA)]
         panels.append({"title": f"{profile}, u* = {u:g}", "points": verdict.points,
-                       "beds": pd.DataFrame({"t_contact": hl["x"].astype(float),
+                       "beds": pd.DataFrame({"seed": hl["y"].astype(int),
+                                             "t_contact": hl["x"].astype(float),
                                              "Q_s": hl["Q_s"]}),
                        "limit": None if lim is None else lim.coefficients,
                        "hard": (hm.mean, hm.error),
