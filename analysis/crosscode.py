@@ -195,14 +195,13 @@ def why_they_differ(edmd: pd.DataFrame, liggghts: pd.DataFrame, t_scene: float,
     beds = limits[["seed", "Q_scene", "Q_scene_err", "Q_hard", "Q_hard_err", "F_soft",
                    "F_soft_err"]].rename(columns={"F_soft": "softness",
                                                   "F_soft_err": "softness_err"})
-    wide = edmd.pivot_table(index="seed", columns="variant", values=["Q_s", "Q_s_err"],
-                            aggfunc="first")
     variants = list(dict.fromkeys(edmd["variant"]))
-    for v in variants:
-        col = wide.get(("Q_s", v))
-        err = wide.get(("Q_s_err", v))
-        beds = beds.merge(pd.DataFrame({"seed": wide.index, f"Q_{v}": col.to_numpy(),
-                                        f"Q_{v}_err": err.to_numpy()}), on="seed", how="outer")
+    for v in variants:  # a failed run is a NaN flux: its bed drops out of that variant only
+        runs = edmd[edmd["variant"] == v].drop_duplicates("seed")
+        beds = beds.merge(pd.DataFrame({"seed": runs["seed"].to_numpy(),
+                                        f"Q_{v}": runs["Q_s"].to_numpy(float),
+                                        f"Q_{v}_err": runs["Q_s_err"].to_numpy(float)}),
+                          on="seed", how="outer")
     beds = beds.sort_values("seed").reset_index(drop=True)
 
     def per_bed(name, a, b):

@@ -96,8 +96,9 @@ def _interval(r) -> str:
 
 
 def verdicts(frame: pd.DataFrame) -> dict:
-    """{(profile, u_star): (Verdict, t_scene, timestep checks frame)} of the
-    points of [study.hard_limit]."""
+    """{(profile, u_star): (Verdict, t_scene, timestep checks frame, counts)}
+    of the points of [study.hard_limit]; counts: (runs planned, finished,
+    saturated), each run once."""
     out = {}
     hl = frame[frame["study"] == HARD_LIMIT]
     for (profile, u), g in hl.groupby(["profile", "u_star"], sort=False):
@@ -127,17 +128,22 @@ def verdicts(frame: pd.DataFrame) -> dict:
                            "Q_s": c["Q_s"], "Q_s_err": c["Q_s_err"],
                            "Q_ref": math.nan if ref is None else ref["Q_s"],
                            "Q_ref_err": math.nan if ref is None else ref["Q_s_err"], **res})
-        out[(profile, u)] = (verdict, t_scene, pd.DataFrame(checks))
+        once = g.drop_duplicates("hash")
+        counts = (len(once), int((once["state"] == "done").sum()), int(once["saturated"].sum()))
+        out[(profile, u)] = (verdict, t_scene, pd.DataFrame(checks), counts)
     return out
 
 
-def _verdict_text(profile: str, u: float, verdict, t_scene: float, checks: pd.DataFrame) -> list:
+def _verdict_text(profile: str, u: float, verdict, t_scene: float, checks: pd.DataFrame,
+                  counts: tuple) -> list:
     rows = verdict.rows.set_index("name")
     n = int(rows["n_beds"].max()) if len(rows) else 0
     dof = max(n - 1, 0)
+    planned, finished, saturated = counts
     lines = [f"**{profile}, u* = {u:g}** ({n} beds; ± one sigma with the bed-to-bed scatter, "
              f"then the {CONFIDENCE:.0%} interval, Student t with {dof} degree"
-             f"{'' if dof == 1 else 's'} of freedom):", ""]
+             f"{'' if dof == 1 else 's'} of freedom; {finished} of {planned} runs finished, "
+             f"{saturated} of them saturated by the saturation table's test):", ""]
     forms = (("scene", "as the scene sets them"), ("matched", "with matched collision parameters"),
              ("hard", "against LIGGGHTS' extrapolated hard limit"))
     for name, text in forms:
@@ -220,8 +226,8 @@ def _verdict_part(out: Path, frame: pd.DataFrame, fig_dir: Path, found: dict) ->
         "and factor; `of_means` is the ratio of the means over beds, for comparison), "
         "`verdict_beds.csv` (each bed), `hard_limit.csv`, `timestep_check.csv`.", ""]
     rows, beds, limits, checks_all, panels = [], [], [], [], []
-    for (profile, u), (verdict, t_scene, checks) in found.items():
-        lines += _verdict_text(profile, u, verdict, t_scene, checks)
+    for (profile, u), (verdict, t_scene, checks, counts) in found.items():
+        lines += _verdict_text(profile, u, verdict, t_scene, checks, counts)
         rows.append(verdict.rows.assign(profile=profile, u_star=u))
         beds.append(verdict.beds.assign(profile=profile, u_star=u))
         pts = verdict.points.assign(profile=profile, u_star=u, route="mean over beds per t")
@@ -285,7 +291,7 @@ def _matched_part(out: Path, frame: pd.DataFrame, found: dict, fig_dir: Path) ->
     if not len(pairs):
         return lines + ["(no [study.matched] in this sweep)", ""], []
     scatter = {}
-    for (profile, _u), (verdict, _t, _c) in found.items():
+    for (profile, _u), (verdict, *_rest) in found.items():
         for name in ("scene", "matched", "rule"):
             scatter[(profile, name)] = bed_scatter_fraction(verdict, name)
     rows = []
