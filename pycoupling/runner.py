@@ -34,8 +34,13 @@ ENGINES = ("edmd", "liggghts")
 
 
 def _engine(name: str):
+    """The engine's run(scene, bed, out, ...); the event-driven one with the
+    scene's edmd.match applied (pycoupling.matching), for every caller."""
     if name == "edmd":
-        from .edmd.engine import run
+        from .edmd.engine import run as edmd_run
+
+        def run(scene: Scene, *args, **kwargs):
+            return edmd_run(apply_match(scene), *args, **kwargs)
     elif name == "liggghts":
         from .liggghts.engine import run
     else:
@@ -64,8 +69,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     """
     run = _engine(engine)
     check_resources(scene)
-    match = match_record(scene) if engine == "edmd" else None
-    engine_scene = apply_match(scene) if engine == "edmd" else scene
+    match = match_record(scene) if engine == "edmd" else None  # refused here, if at all
     bed = None
     if bed_file is not None:
         bed = read_bed(bed_file)
@@ -83,7 +87,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
                "started_at": time.time()}
     start = time.perf_counter()
     try:
-        series, extra = run(engine_scene, bed, out, progress)
+        series, extra = run(scene, bed, out, progress)
     except EngineError as exc:
         summary["provenance"] = _provenance(engine, out)
         record_failure(out, summary, str(exc), type(exc).__name__,
