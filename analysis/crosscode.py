@@ -58,8 +58,6 @@ from .hard_limit import HardLimit, extrapolate_hard_limit, limit_weights
 from .replicas import CONFIDENCE, ReplicaMean, combine_replicas, replica_points
 
 OWN, MATCHED = "own", "matched"
-#: a time-step check passes when its flux is within this many sigma of the reference's
-CONVERGED_Z = 2.0
 
 
 def ratio(a: float, a_err: float, b: float, b_err: float) -> tuple[float, float]:
@@ -278,14 +276,26 @@ def widened(value: float, error: float, fraction: float) -> float:
     return math.hypot(error, fraction * value)
 
 
-def timestep_check(q_ref: float, err_ref: float, q: float, err: float,
-                   z: float = CONVERGED_Z) -> dict:
-    """A run at a smaller time step against the reference on the same bed:
-    relative change d = Q / Q_ref - 1 with both runs' errors, converged when
-    |d| <= z sigma_d.  The runs' own errors only: the same bed cancels the
-    bed's own offset, so this is the stricter test."""
-    r, r_err = ratio(q, err, q_ref, err_ref)
-    if not math.isfinite(r):
-        return {"change": math.nan, "change_err": math.nan, "converged": None}
-    return {"change": r - 1.0, "change_err": r_err,
-            "converged": bool(abs(r - 1.0) <= z * r_err)}
+def timestep_check(runs: pd.DataFrame, confidence: float = CONFIDENCE) -> dict:
+    """Q_s at a smaller time step against the study's, on the same beds.
+    runs: one row per bed, columns Q_ref, Q_ref_err (the study's time step),
+    Q_s, Q_s_err (the smaller one).  Per bed r = Q_s / Q_ref, combined over
+    the beds (combine_replicas): two runs on one bed differ by the run-to-run
+    scatter, which their own error bars miss, and that scatter between the
+    beds' ratios enters the error.  change = mean r - 1 with its interval;
+    converged when the interval holds 0 (None with fewer than two beds), and
+    bound: the largest |change| the interval allows."""
+    values = [ratio(r["Q_s"], r["Q_s_err"], r["Q_ref"], r["Q_ref_err"])
+              for _, r in runs.iterrows()]
+    v = np.array([a for a, _ in values], float)
+    e = np.array([b for _, b in values], float)
+    ok = np.isfinite(v) & np.isfinite(e)
+    est = combine_replicas(v[ok], e[ok])
+    if est.n == 0:
+        return {"change": math.nan, "change_err": math.nan, "lo": math.nan, "hi": math.nan,
+                "n_beds": 0, "converged": None, "bound": math.nan}
+    lo, hi = est.interval(confidence)
+    converged = bool(lo <= 1.0 <= hi) if est.n >= 2 else None
+    return {"change": est.mean - 1.0, "change_err": est.error, "lo": lo - 1.0, "hi": hi - 1.0,
+            "n_beds": est.n, "converged": converged,
+            "bound": max(abs(lo - 1.0), abs(hi - 1.0)) if est.n >= 2 else math.nan}

@@ -15,9 +15,8 @@ the report's section 'Why the engines differ' (pycoupling.report.crosscode_repor
     replicas = 3                 # beds: bed.seed = the scene's, +1, +2 (or a list)
     t_contact = [0.01, 0.005, 0.0025]   # t0; holds the scene's liggghts.t_contact
     timestep_fraction = 0.05     # of every replica (default: the scene's)
-    check = { t_contact = [0.01, 0.0025], timestep_fraction = [0.025] }  # first bed
-                                 # (default: the shortest and longest t_contact, half
-                                 # the time step)
+    check = { t_contact = [0.01], timestep_fraction = [0.025] }   # on every bed
+                                 # (default: the longest t_contact, half the time step)
     set = { }                    # overrides of all its runs (optional)
     [study.hard_limit.edmd]      # the event-driven runs on the same beds
     own = {}                     # required: the scene's collision rule
@@ -30,14 +29,20 @@ so that a study run with the scene of a flux-law run *is* that run (plan.json
 names it by hash): the own and LIGGGHTS runs of [study.matched] are the
 flux-law runs themselves, and the first bed of [study.hard_limit] at the
 scene's t_contact is the flux-law pair at that u* when the study's set is
-empty.  The match is checked against the LIGGGHTS run it is compared with
+empty.  The time-step check runs on every bed (two single runs on one bed
+differ by the run-to-run scatter, 10-50 % in this box, whatever their own
+error bars say), by default at the longest t_contact only: at a fixed
+dt / t_contact the contact is integrated alike at every stiffness (the
+Hertz contact is self-similar under a change of stiffness), and every other
+time scale is resolved better at the shorter contacts' smaller dt.  The
+match is checked against the LIGGGHTS run it is compared with
 (pycoupling.matching.check_source): a sweep whose LIGGGHTS settings differ
 from those the match was fitted for is refused.
 
 Points (plan.json, columns of pycoupling.sweepplan.POINT_COLUMNS): study,
 engine, role ('pair': a flux-law pair of [study.matched]; 'snapshots';
 'replica': a hard-limit run at the study's time step; 'timestep': a run of the
-time-step check), label (the variant: 'own', 'matched', 'liggghts' or an edmd
+time-step check, on every bed), label (the variant: 'own', 'matched', 'liggghts' or an edmd
 variant's name), settings (JSON: profile, u_star and the point's own
 settings), hash, reference_hash (the LIGGGHTS run it is compared with: of the
 same pair, or for 'timestep' the replica at the same t_contact and bed),
@@ -300,8 +305,8 @@ def _hard_limit_points(spec: SweepSpec, table: dict, name: str) -> list[CrossPoi
             raise SweepError(f"{key}.t_contact = {t_contacts!r} must hold the scene's "
                              f"liggghts.t_contact = {base.liggghts.t_contact:g} (the ratio as "
                              "the scene sets it)")
-        ends = sorted({min(t_contacts), max(t_contacts)})
-        checked = _numbers(check.get("t_contact", ends), f"{key}.check.t_contact", 0.0, 0.5)
+        checked = _numbers(check.get("t_contact", [max(t_contacts)]), f"{key}.check.t_contact",
+                           0.0, 0.5)
         if set(checked) - set(t_contacts):
             raise SweepError(f"{key}.check.t_contact = {checked!r}: values of t_contact")
         fractions = _numbers(check.get("timestep_fraction", [0.5 * fraction]),
@@ -319,17 +324,18 @@ def _hard_limit_points(spec: SweepSpec, table: dict, name: str) -> list[CrossPoi
                 points.append(CrossPoint(HARD_LIMIT, LIGGGHTS, REPLICA, LIGGGHTS, prof.label, u,
                                          settings, "liggghts.t_contact", t, seed, run,
                                          run.hash))
-        for t in checked:
+        for t in checked:  # on every bed: one run's error bar misses the run-to-run scatter
             for f in fractions:
-                settings = {"bed.seed": seeds[0], "liggghts.t_contact": t,
-                            "liggghts.timestep_fraction": f}
-                run = _run(spec, prof, u, LIGGGHTS, {**common, **settings},
-                           f"{where}, {settings}", HARD_LIMIT, TIMESTEP)
-                ref = replicas[(seeds[0], t)]
-                if run.hash != ref.hash:
-                    points.append(CrossPoint(HARD_LIMIT, LIGGGHTS, TIMESTEP, LIGGGHTS,
-                                             prof.label, u, settings, "liggghts.t_contact", t,
-                                             seeds[0], run, ref.hash))
+                for seed in seeds:
+                    settings = {"bed.seed": seed, "liggghts.t_contact": t,
+                                "liggghts.timestep_fraction": f}
+                    run = _run(spec, prof, u, LIGGGHTS, {**common, **settings},
+                               f"{where}, {settings}", HARD_LIMIT, TIMESTEP)
+                    ref = replicas[(seed, t)]
+                    if run.hash != ref.hash:
+                        points.append(CrossPoint(HARD_LIMIT, LIGGGHTS, TIMESTEP, LIGGGHTS,
+                                                 prof.label, u, settings, "liggghts.t_contact",
+                                                 t, seed, run, ref.hash))
         for label, extra in variants.items():
             for seed in seeds:
                 settings = {**extra, "bed.seed": seed}

@@ -162,9 +162,13 @@ def test_hard_limit_study_plans_beds_durations_checks_and_variants(tmp_path):
     # bed 1 at the scene's t_contact is the flux-law run at that u*
     first = next(p for p in lig if p.seed == 1 and p.x == 0.01)
     assert planned[first.run.hash].study == ""
-    check = [p for p in pts if p.role == "timestep"]
-    assert len(check) == 1 and check[0].reference_hash == first.run.hash
-    assert check[0].run.scene.liggghts.timestep_fraction == 0.025
+    check = [p for p in pts if p.role == "timestep"]  # on every bed, against its replica
+    assert sorted(p.seed for p in check) == [1, 2]
+    for p in check:
+        ref = next(q for q in lig if q.run.hash == p.reference_hash)
+        assert (ref.seed, ref.x) == (p.seed, 0.01) and p.x == 0.01
+        assert p.run.scene.liggghts.timestep_fraction == 0.025
+    assert next(p for p in check if p.seed == 1).reference_hash == first.run.hash
     edmd = [p for p in pts if p.engine == "edmd"]
     assert sorted((p.label, p.seed) for p in edmd) == [(v, s) for v in ("matched", "nosleep",
                                                                         "own") for s in (1, 2)]
@@ -312,12 +316,22 @@ def test_a_scatter_of_the_per_bed_ratios_enters_the_error_bar():
                                                             per_bed.mean(), rel=1e-3)
 
 
-def test_timestep_check():
+def test_timestep_check_pairs_the_beds():
+    """Per bed Q(dt/2) / Q(dt), combined over beds: a change common to every bed
+    is resolved through a large scatter between beds; one bed decides nothing."""
     from analysis.crosscode import timestep_check
 
-    assert timestep_check(1.0, 0.05, 1.02, 0.05)["converged"] is True
-    bad = timestep_check(1.0, 0.02, 1.2, 0.02)
-    assert bad["converged"] is False and bad["change"] == pytest.approx(0.2)
+    ref = np.array([1.0, 0.6, 1.4])
+    same = timestep_check(pd.DataFrame({"Q_ref": ref, "Q_ref_err": 0.01 * ref,
+                                        "Q_s": ref * [1.02, 0.99, 1.0], "Q_s_err": 0.01 * ref}))
+    assert same["converged"] is True and abs(same["change"]) < 0.02 and same["n_beds"] == 3
+    assert same["bound"] == pytest.approx(max(-same["lo"], same["hi"]))
+    moved = timestep_check(pd.DataFrame({"Q_ref": ref, "Q_ref_err": 0.01 * ref,
+                                         "Q_s": 0.8 * ref, "Q_s_err": 0.01 * ref}))
+    assert moved["converged"] is False and moved["change"] == pytest.approx(-0.2)
+    one = timestep_check(pd.DataFrame({"Q_ref": [1.0], "Q_ref_err": [0.01], "Q_s": [0.5],
+                                       "Q_s_err": [0.01]}))
+    assert one["converged"] is None and one["n_beds"] == 1
 
 
 # -- end to end: a tiny sweep with both studies and its report ------------------------------
@@ -343,9 +357,10 @@ def test_tiny_cross_code_sweep_and_its_verdict(tmp_path):
 def check_tiny_sweep(out):
     """The assertions of the test above, on a sweep folder."""
     plan = json.loads((out / "plan.json").read_text())
-    # 2 flux-law, 1 matched, 3 with snapshots, 5 + 1 LIGGGHTS (bed 1 at 0.01 is the
-    # flux-law run), 2 edmd (own and matched on bed 2; bed 1 is the flux law and matched)
-    assert len(plan["runs"]) == 14
+    # 2 flux-law, 1 matched, 3 with snapshots, 5 + 2 LIGGGHTS (bed 1 at 0.01 is the
+    # flux-law run; the time-step check on both beds), 2 edmd (own and matched on bed 2;
+    # bed 1's are the flux-law and the matched run)
+    assert len(plan["runs"]) == 15
     report = (out / "report.md").read_text()
     assert "## Why the engines differ" in report and "figures/hard_limit.png" in report
     verdict = pd.read_csv(out / "verdict.csv")
@@ -361,6 +376,7 @@ def check_tiny_sweep(out):
     assert np.isfinite(matched[["scene", "matched", "rule"]].to_numpy()).all()
     checks = pd.read_csv(out / "timestep_check.csv")
     assert len(checks) == 1 and checks["timestep_fraction"].iloc[0] == 0.025
+    assert checks["n_beds"].iloc[0] == 2 and np.isfinite(checks["change"].iloc[0])
     grains = pd.read_csv(out / "grains_matched.csv")
     assert sorted(grains["variant"]) == ["liggghts", "matched", "own"]
     np.testing.assert_allclose(grains["snapshot_interval"], 0.05, rtol=1e-9)

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.crosscode import (CONVERGED_Z, bed_scatter_fraction, ratio, timestep_check,
-                                why_they_differ, widened)
+from analysis.crosscode import (bed_scatter_fraction, ratio, timestep_check, why_they_differ,
+                                widened)
 from analysis.crosscode_charts import hard_limit_chart, matched_ratio_chart
 from analysis.grain_charts import mode_share_chart, velocity_pdf_chart
 from analysis.replicas import CONFIDENCE, combine_replicas
@@ -114,20 +114,24 @@ def verdicts(frame: pd.DataFrame) -> dict:
         verdict = why_they_differ(edmd_runs, lig_runs, t_scene)
         checks = []
         by_hash = lig.set_index("hash")
-        for _, c in g[g["role"] == TIMESTEP].iterrows():
-            ref = by_hash.loc[c["reference_hash"]] if c["reference_hash"] in by_hash.index \
-                else None
-            res = timestep_check(ref["Q_s"], ref["Q_s_err"], c["Q_s"], c["Q_s_err"]) \
-                if ref is not None else {"change": math.nan, "change_err": math.nan,
-                                         "converged": None}
-            checks.append({"profile": profile, "u_star": u, "seed": int(c["y"]),
-                           "t_contact": float(c["x"]),
-                           "timestep_fraction": c["extra"].get("liggghts.timestep_fraction"),
-                           "reference_fraction": None if ref is None else
-                           ref["extra"].get("liggghts.timestep_fraction"),
-                           "Q_s": c["Q_s"], "Q_s_err": c["Q_s_err"],
-                           "Q_ref": math.nan if ref is None else ref["Q_s"],
-                           "Q_ref_err": math.nan if ref is None else ref["Q_s_err"], **res})
+        timestep = g[g["role"] == TIMESTEP].assign(
+            fraction=lambda f: [e.get("liggghts.timestep_fraction") for e in f["extra"]])
+        for (t, fraction), c in timestep.groupby(["x", "fraction"], sort=True):
+            ref = by_hash.reindex(c["reference_hash"])
+            pairs = pd.DataFrame({"Q_ref": ref["Q_s"].to_numpy(float),
+                                  "Q_ref_err": ref["Q_s_err"].to_numpy(float),
+                                  "Q_s": c["Q_s"].to_numpy(float),
+                                  "Q_s_err": c["Q_s_err"].to_numpy(float)})
+            reference = ref["extra"].dropna()
+            checks.append({"profile": profile, "u_star": u, "t_contact": float(t),
+                           "reference_fraction": reference.iloc[0].get(
+                               "liggghts.timestep_fraction") if len(reference) else None,
+                           "timestep_fraction": fraction,
+                           "Q_ref_mean": float(np.nanmean(pairs["Q_ref"])) if
+                           pairs["Q_ref"].notna().any() else math.nan,
+                           "Q_s_mean": float(np.nanmean(pairs["Q_s"])) if
+                           pairs["Q_s"].notna().any() else math.nan,
+                           **timestep_check(pairs)})
         once = g.drop_duplicates("hash")
         counts = (len(once), int((once["state"] == "done").sum()), int(once["saturated"].sum()))
         out[(profile, u)] = (verdict, t_scene, pd.DataFrame(checks), counts)
@@ -182,20 +186,21 @@ def _verdict_text(profile: str, u: float, verdict, t_scene: float, checks: pd.Da
                          "left unexplained at this precision.")
         else:
             lines.append(f"- Left over, R_hard = {_interval(r)}: undecided.")
-    if len(checks):
-        bad = checks[checks["converged"] == False]  # noqa: E712 - None is undecided
-        undecided = checks[checks["converged"].isna()]
-        if len(bad):
-            lines.append(f"- Time step: **not converged** at t_contact = "
-                         f"{', '.join(f'{t:g}' for t in bad['t_contact'])} t0 (table below): "
-                         "the hard limit leans on runs whose time step changes Q_s.")
-        elif len(undecided):
-            lines.append("- Time step: a check is missing a run; undecided.")
+    for _, c in checks.iterrows():
+        what = (f"dt = {c['timestep_fraction']:g} t_contact against {c['reference_fraction']:g} "
+                f"at t_contact = {c['t_contact']:g} t0, {c['n_beds']} beds")
+        if c["converged"] is None or (isinstance(c["converged"], float)
+                                      and math.isnan(c["converged"])):
+            lines.append(f"- Time step ({what}): undecided (fewer than two beds with both runs).")
+        elif c["converged"]:
+            lines.append(f"- Time step ({what}): Q_s changes by {c['change']:+.0%} ± "
+                         f"{c['change_err']:.0%}, not resolved (within ±{c['bound']:.0%}); the "
+                         "shorter contacts are integrated as well at the same dt / t_contact "
+                         "(a self-similar Hertz contact) and the rest better.")
         else:
-            lines.append(f"- Time step: converged at every checked t_contact "
-                         f"({', '.join(f'{t:g}' for t in checks['t_contact'].unique())} t0: "
-                         f"Q_s within {CONVERGED_Z:g} sigma of the run with the other time step, "
-                         "same bed).")
+            lines.append(f"- Time step ({what}): **not converged**, Q_s changes by "
+                         f"{c['change']:+.0%} ± {c['change_err']:.0%}: the hard limit leans on "
+                         "runs whose time step changes Q_s.")
     if verdict.limits["note"].astype(bool).any():
         for _, b in verdict.limits[verdict.limits["note"].astype(bool)].iterrows():
             lines.append(f"- bed {b['seed']}: {b['note']}")
@@ -272,14 +277,16 @@ def _verdict_part(out: Path, frame: pd.DataFrame, fig_dir: Path, found: dict) ->
     write_atomic(out / "timestep_check.csv", checks_frame.to_csv(index=False,
                                                                 float_format="%.6g"))
     if len(checks_frame):
-        lines += ["Time-step checks (LIGGGHTS, first bed): Q_s at a smaller "
-                  "liggghts.timestep_fraction against the replica's, relative change with both "
-                  f"runs' errors; converged when within {CONVERGED_Z:g} sigma.", ""]
+        lines += ["Time-step checks (LIGGGHTS): Q_s at a smaller liggghts.timestep_fraction "
+                  "against the study's, bed by bed, combined over the beds; converged when the "
+                  f"{CONFIDENCE:.0%} interval of the change holds 0.", ""]
         lines.append(md_table(checks_frame, ["profile", "u_star", "t_contact",
-                                             "reference_fraction", "timestep_fraction", "Q_ref",
-                                             "Q_s", "change", "change_err", "converged"],
+                                             "reference_fraction", "timestep_fraction",
+                                             "n_beds", "Q_ref_mean", "Q_s_mean", "change",
+                                             "change_err", "lo", "hi", "converged"],
                               ["profile", "u*", "t_contact", "dt / t_c", "checked dt / t_c",
-                               "Q_s", "Q_s checked", "change", "err", "converged"]))
+                               "beds", "mean Q_s", "mean Q_s checked", "change", "err",
+                               "95 % lo", "95 % hi", "converged"]))
     figures = [("LIGGGHTS' hard limit and edmd", hard_limit_chart(panels,
                                                                   fig_dir / "hard_limit.png"))]
     return lines, figures
