@@ -8,7 +8,11 @@ deposit (ResourceError), or a given bed file that does not fit the scene
 a previous run's results from it; build the initial bed (unless given) and write it as bed.csv; run
 the engine; write timeseries.csv, then summary.json last, with the
 provenance (pycoupling.provenance and the engine's version).  A
-summary with status 'ok' therefore means the run is complete.  A failed run
+summary with status 'ok' therefore means the run is complete.  The
+event-driven engine runs the scene with ``edmd.match`` applied
+(pycoupling.matching: a match fitted for other settings is refused before
+anything is written); the summary's ``match`` records what it used (None
+without a match, and always for LIGGGHTS, which ignores the [edmd] table).  A failed run
 writes a summary with status 'failed', its reason and its error_type (the
 class name of the EngineError subclass, pycoupling.errors), and raises.
 A bed scene's run saves the engine's final state (pycoupling.results.STATE_FILES,
@@ -36,6 +40,7 @@ from pathlib import Path
 from . import __version__
 from .bed import build_bed, check_bed, check_deposition_time, read_bed, write_bed
 from .errors import EngineError, StateError
+from .matching import apply_match, match_record
 from .provenance import provenance
 from .results import (BED_FILE, FAILED_CONTINUATION_DIR, continuation_base,
                       discard_continuation, finish_continuation, flux_summary, make_folder,
@@ -48,8 +53,13 @@ ENGINES = ("edmd", "liggghts")
 
 
 def _engine(name: str):
+    """The engine's run(scene, bed, out, ...); the event-driven one with the
+    scene's edmd.match applied (pycoupling.matching), for every caller."""
     if name == "edmd":
-        from .edmd.engine import run
+        from .edmd.engine import run as edmd_run
+
+        def run(scene: Scene, *args, **kwargs):
+            return edmd_run(apply_match(scene), *args, **kwargs)
     elif name == "liggghts":
         from .liggghts.engine import run
     else:
@@ -92,6 +102,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     check_dimensions(scene, engine)
     run = _engine(engine)
     check_resources(scene)
+    match = match_record(scene) if engine == "edmd" else None  # refused here, if at all
     bed = None
     if bed_file is not None:
         bed = read_bed(bed_file)
@@ -105,7 +116,7 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
-               "n_fixed": int(bed.n - bed.n_mobile), "status": "running",
+               "n_fixed": int(bed.n - bed.n_mobile), "match": match, "status": "running",
                "started_at": time.time()}
     summary.update(dimensions=scene.dimensions, grain_model=scene.grain_model)
     start = time.perf_counter()

@@ -55,6 +55,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
+from .crosscode import crosscode_points
 from .scene import SceneError, load_scene
 from .sweepfile import (RunSpec, SweepError, SweepSpec, flatten_overrides, replica_seeds,
                         run_hash)
@@ -167,7 +168,8 @@ def _make_run(spec, study, prof, u, engine, overrides, key, role):
 
 
 def study_points(spec: SweepSpec) -> list[StudyPoint]:
-    """Every point of the sweep's accuracy and stability studies (module notes)."""
+    """Every point of the sweep's accuracy and stability studies (module notes),
+    then those of the cross-code studies (pycoupling.crosscode.CrossPoint)."""
     studies = getattr(spec, "studies", {}) or {}
     points: list[StudyPoint] = []
     if ACCURACY in studies:
@@ -176,7 +178,7 @@ def study_points(spec: SweepSpec) -> list[StudyPoint]:
         points += _stability_points(spec, studies[STABILITY])
     if SIZE in studies:
         points += _size_points(spec, studies[SIZE])
-    return points
+    return points + crosscode_points(spec)  # [study.matched], [study.hard_limit]
 
 
 def study_runs(spec: SweepSpec) -> list[RunSpec]:

@@ -41,6 +41,7 @@ from analysis.replicas import combine_replicas, pool_bed_scatter, replica_points
 from ..results import read_params, read_timeseries, write_atomic
 from ..sweepplan import read_plan
 from .dimensions_report import dimension_section
+from .crosscode_report import crosscode_section
 from .grain_report import grain_section
 from .markdown import fmt, md_table, value_ci
 from .runs import collect, saturation_table
@@ -419,6 +420,7 @@ def write_report(out: str | Path) -> Path:
                            "ratio", "err", "difference", "err", "pairs", "agree",
                            "runs that count", "same bed"]))
     lines.append(_cross_code_text(pairs, scene0))
+    lines += crosscode_section(out, table, plan, fig_dir)  # '## Why the engines differ'
     lines += study_sections(out, table, plan, fig_dir)  # accuracy; failures; finite size
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
     # '## 2D against 3D' (pycoupling.report.dimensions_report, dimensions.csv) when
