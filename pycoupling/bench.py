@@ -13,7 +13,10 @@
 3. edmd's cost against the bed's depth: wall time per t0 on the default
    sweep's scene with bed.n_grains and twice as many grains (same width), at
    every u* of the default sweep, the mean over beds of three seeds.
-4. LIGGGHTS alone (pycoupling.liggghts.bench): particle-steps per second on
+4. edmd on a hard-sphere gas (hard-sphere-gas, volume fraction 0.3):
+   collisions per second at 10,000 and 100,000 spheres; and saltation-log-3d
+   side by side as in 2.
+5. LIGGGHTS alone (pycoupling.liggghts.bench): particle-steps per second on
    1 and 2 ranks, and our own overhead.
 Figures only: nothing here asserts a time.
 
@@ -59,6 +62,23 @@ def gas_collisions_per_second(n: int, collisions: int) -> dict:
     return {f"edmd_gas_N{n}_collisions_per_s": coll / wall,
             f"edmd_gas_N{n}_all_events_per_s": (sum(ev.values()) - sum(start_events.values())) / wall,
             f"edmd_gas_N{n}_collisions": coll}
+
+
+def sphere_gas_collisions_per_second(n: int, collisions: int) -> dict:
+    """The 3D gas (hard-sphere-gas at volume fraction 0.3): pair collisions per second."""
+    scene = load_scene("hard-sphere-gas", [f"bed.n_grains={n}"])
+    sim = Simulation(scene, build_bed(scene))
+    sim.run_until(0.02)  # compiled code loaded, caches warm
+    start_events = sim.events
+    # Enskog at phi = 0.3 and T = 1: about 10 collisions per sphere per t0, two spheres each
+    t_end = sim.time + collisions / (10.0 * n / 2)
+    start = time.perf_counter()
+    sim.run_until(t_end)
+    wall = time.perf_counter() - start
+    ev = sim.events
+    coll = ev["pair"] - start_events["pair"]
+    return {f"edmd_sphere_gas_N{n}_collisions_per_s": coll / wall,
+            f"edmd_sphere_gas_N{n}_collisions": coll}
 
 
 def default_sweep_scene(profile: str, u_star: float, engine: str, extra: dict | None = None):
@@ -139,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     for n in (2000, 20000):
         figures.update(gas_collisions_per_second(n, n_coll))
         print(f"gas N={n}: {figures[f'edmd_gas_N{n}_collisions_per_s']:.3g} collisions/s", flush=True)
+    for n in (10_000, 100_000):
+        figures.update(sphere_gas_collisions_per_second(n, n_coll))
+        print(f"sphere gas N={n}: {figures[f'edmd_sphere_gas_N{n}_collisions_per_s']:.3g} "
+              "collisions/s", flush=True)
     if not args.no_liggghts:
         duration = 30.0 if args.quick else 120.0
         points = [(f"{p}_u{u:g}", default_sweep_scene(p, u, "edmd", {"run.duration": duration}),
@@ -149,6 +173,10 @@ def main(argv: list[str] | None = None) -> int:
                 "fluid.u_star": 0.4}
         points.append(("saltation_log", load_scene("saltation-log", salt),
                        load_scene("saltation-log", salt)))
+        # the 3D bed at its shipped size (1,600 spheres, 20 x 10 d)
+        s3 = {"run.duration": 5.0 if args.quick else 20.0}
+        points.append(("saltation_log_3d", load_scene("saltation-log-3d", s3),
+                       load_scene("saltation-log-3d", s3)))
         with tempfile.TemporaryDirectory() as d:
             for label, es, ls in points:
                 figures.update(side_by_side(label, es, ls, Path(d)))

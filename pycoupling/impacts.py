@@ -156,12 +156,15 @@ def _row(engine: str, imp: Impact, dv: np.ndarray, w_i: float, w_j: float, q: fl
 # -- event-driven engine -------------------------------------------------------------
 def edmd_impact_scene(scene: Scene) -> Scene:
     """The scene's grains (and edmd.match) in a box without fluid, gravity,
-    lid or sleeping grains."""
+    lid or sleeping grains, and without the elastic floor: an impact measures
+    the collision rule itself, which the floor (a shortcut of bed runs) would
+    replace at grazing angles (normal speed below edmd.elastic_speed)."""
     from .matching import apply_match
     scene = apply_match(scene)
     return scene.replace(**{"fluid.profile": "none", "box.gravity": 0.0, "box.lid": None,
                             "box.periodic_y": False, "box.width": EDMD_BOX,
-                            "bed.method": "deposition", "edmd.sleep": False})
+                            "bed.method": "deposition", "edmd.sleep": False,
+                            "edmd.elastic_speed": 0.0})
 
 
 def edmd_impacts(scene: Scene, impacts: list[Impact]) -> pd.DataFrame:

@@ -279,7 +279,11 @@ class Edmd:
     tc: the TC model's duration (Luding & McNamara 1998): a collision within tc
     of either grain's previous one is elastic; 0 switches the model off.
     elastic_speed: collisions whose normal impact speed is below this are
-    elastic and smooth, as the TC model makes them (0 switches it off).
+    elastic and smooth, as the TC model makes them (0 switches it off).  The
+    default 0.005 sqrt(g d), with sleeping on, gave the flux of the run without
+    sleeping and without the floor within its replicas' scatter (paired log
+    ratio +0.10 +- 0.08 over 12 bed pairs at log u* = 0.45, 0.6 and parabolic
+    2.5; README, 'Sleeping') at half the cost of the floor at 0.
     dt_drag: interval of the drag's velocity updates.
     sleep: put grains at rest to sleep (pycoupling.edmd.core; off, only a grain
     wedged in a stalled chatter of elastic collisions sleeps): a grain held by
@@ -301,7 +305,7 @@ class Edmd:
     LIGGGHTS' binary impacts; pycoupling.matching, pycoupling/matches/).
     """
     tc: float = 1e-4
-    elastic_speed: float = 0.0
+    elastic_speed: float = 0.005
     dt_drag: float = 0.01
     sleep: bool = True
     sleep_velocity: float = 0.02

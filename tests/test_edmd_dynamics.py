@@ -17,7 +17,9 @@ from edmd_reference import reference_events
 
 
 def _scene(*sets):
-    base = ["fluid.profile=none", "edmd.sleep=false", "box.width=10", "grains.mass_model=disk"]
+    # no elastic floor: these tests follow bounces down to vanishing speeds
+    base = ["fluid.profile=none", "edmd.sleep=false", "edmd.elastic_speed=0", "box.width=10",
+            "grains.mass_model=disk"]
     return load_scene("saltation-log", base + list(sets))
 
 
