@@ -173,3 +173,30 @@ def test_flux_in_3d_is_per_unit_width_and_span():
     sim = Simulation(scene, bed, velocities=(np.ones(1), np.zeros(1), np.zeros(1)),
                      y_surface=0.0)
     assert sim.measure()["flux"] == pytest.approx(1.0 / (8.0 * 6.0), rel=1e-12)
+
+
+def test_3d_run_writes_3d_snapshots_that_read_back(tmp_path):
+    """A 3D run's VTK snapshots hold z, v_z and the spin vector of the engine's
+    grains at the snapshot times, in the .pvd series, sleeping flags included."""
+    from pycoupling.bed import build_bed
+    from pycoupling.snapshots import read_snapshots
+
+    scene = load_scene("saltation-log-3d", ["box.width=6", "box.depth=6", "bed.n_grains=60",
+                                            "run.duration=0.5", "run.output_interval=0.25",
+                                            "run.snapshot_interval=0.25"])
+    bed = build_bed(scene)
+    run(scene, bed, tmp_path)
+    snaps = read_snapshots(tmp_path)
+    assert [s.t for s in snaps] == pytest.approx([0.0, 0.25, 0.5])
+    first = snaps[0]
+    assert first.dimensions == 3 and first.omega.shape == (len(bed.x), 3)
+    # the first snapshot is the bed as built (heights opened by the engine's 1e-3 lift)
+    assert np.array_equal(first.x, bed.x) and np.array_equal(first.z, bed.z)
+    assert np.all(first.z >= 0.0) and np.all(first.z < 6.0)
+    assert first.asleep is not None and first.asleep[~first.fixed].any()
+    # sleeping and fixed grains are exactly at rest
+    last = snaps[-1]
+    rest = last.asleep | last.fixed
+    assert np.all(last.vx[rest] == 0) and np.all(last.vz[rest] == 0)
+    assert np.all(last.omega[rest] == 0)
+    assert "grains.pvd" in {p.name for p in (tmp_path / "snapshots").iterdir()}
