@@ -398,7 +398,8 @@ def finish_continuation(base: ContinuationBase, engine: str, series: pd.DataFram
     move to DIR/segment-NN/.  Returns NN."""
     folder = base.folder
     stage = folder / CONTINUATION_DIR
-    append_series(stage / SNAPSHOT_DIR, folder / SNAPSHOT_DIR, base.sim_time)
+    append_series(stage / SNAPSHOT_DIR, folder / SNAPSHOT_DIR, base.sim_time,
+                  TIME_MATCH * max(1.0, abs(base.sim_time)))
     shutil.rmtree(stage / SNAPSHOT_DIR, ignore_errors=True)
     write_timeseries(folder, series)
     series = read_timeseries(folder)  # the means of the series as written, as a first run's

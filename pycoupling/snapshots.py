@@ -116,18 +116,26 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def append_series(source: Path, target: Path, after: float) -> int:
+def append_series(source: Path, target: Path, after: float, tolerance: float) -> int:
     """Move the snapshots of the folder `source` taken after time `after` to the
     end of the series in the folder `target` (a continued run's snapshots
     joining its first part's), renumbered after the target's last index;
     times.csv and grains.pvd of the target are rewritten once, atomically.
-    Returns the number of snapshots moved."""
+    "After" means later by more than `tolerance`: the continuation's first
+    snapshot repeats the saved time, up to the round-off of an engine's clock
+    (LIGGGHTS' step count times dt).  Snapshots of the target later than
+    `after` (left by a merge that failed half-way) are dropped first, so that
+    merging again gives the same series.  Returns the number of snapshots moved."""
     source, target = Path(source), Path(target)
-    new = sorted((row for row in read_times(source) if row[1] > after), key=lambda row: row[1])
-    if not new:
-        return 0
+    limit = after + tolerance
+    new = sorted((row for row in read_times(source) if row[1] > limit), key=lambda row: row[1])
     target.mkdir(parents=True, exist_ok=True)
-    times = read_times(target)
+    times = []
+    for row in read_times(target):
+        if row[1] > limit:
+            (target / row[2]).unlink(missing_ok=True)
+        else:
+            times.append(row)
     index = max((i for i, _, _ in times), default=-1)
     for _, t, name in new:
         index += 1

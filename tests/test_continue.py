@@ -166,3 +166,27 @@ def test_a_failed_continuation_keeps_the_run_and_says_why(tmp_path, capsys):
     assert cli("--continue", str(run), "--set", "run.duration=1") == 0
     assert json.loads((run / "summary.json").read_text())["sim_time"] == 2.0
     assert (run / "continuation.failed").exists()  # its files stay, as the summary says
+
+
+def test_snapshots_join_without_repeating_the_saved_time(tmp_path):
+    """A continuation's first snapshot repeats the saved time up to the engine
+    clock's round-off (LIGGGHTS: 120.00000000000001 after 120.00000000000001):
+    it is not appended again, and snapshots left after the saved time by a merge
+    that failed half-way are replaced, so the joined times increase."""
+    from pycoupling.snapshots import Snapshot, append_series, read_times, write_snapshot
+
+    def snap(t):
+        one = np.ones(1)
+        return Snapshot(t, one, one, one, one, one, one, np.zeros(1, bool), None)
+
+    first, stage = tmp_path / "run" / "snapshots", tmp_path / "stage"
+    t_saved = 120.00000000000001
+    for i, t in enumerate([118.0, t_saved, 122.0]):  # 122: a failed merge's leftover
+        write_snapshot(first, i, snap(t))
+    for i, t in enumerate([t_saved + 1e-14, 122.0, 124.0]):
+        write_snapshot(stage, i, snap(t))
+    moved = append_series(stage, first, 120.0, 1e-9 * 120.0)
+    times = [t for _, t, _ in read_times(first)]
+    assert moved == 2 and times == [118.0, t_saved, 122.0, 124.0]
+    assert sorted(p.name for p in first.glob("*.vtu")) == [f"grains_00000{i}.vtu" for i in range(4)]
+    assert [s.t for s in read_snapshots(tmp_path / "run")] == times
