@@ -53,6 +53,7 @@ never leaves a half-written summary.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -70,7 +71,7 @@ from analysis.stats import blocking_error
 from .bed import read_bed
 from .errors import PathError, StateError
 from .scene import Scene
-from .snapshots import SNAPSHOT_DIR, Snapshot, append_series, read_snapshots
+from .snapshots import SNAPSHOT_DIR, Snapshot, append_series, drop_after, read_snapshots
 
 SUMMARY_FILE = "summary.json"
 TIMESERIES_FILE = "timeseries.csv"
@@ -139,11 +140,16 @@ def start_run(folder: Path) -> None:
         shutil.rmtree(folder / sub, ignore_errors=True)
 
 
-def write_timeseries(folder: Path, frame: pd.DataFrame) -> None:
+def timeseries_text(frame: pd.DataFrame) -> str:
+    """timeseries.csv's text of a series."""
     missing = [c for c in TIMESERIES_COLUMNS if c not in frame.columns]
     if missing:
         raise ValueError(f"timeseries lacks the columns {missing}")
-    write_atomic(Path(folder) / TIMESERIES_FILE, frame.to_csv(index=False, float_format="%.10g"))
+    return frame.to_csv(index=False, float_format="%.10g")
+
+
+def write_timeseries(folder: Path, frame: pd.DataFrame) -> None:
+    write_atomic(Path(folder) / TIMESERIES_FILE, timeseries_text(frame))
 
 
 def read_timeseries(folder: Path) -> pd.DataFrame:
@@ -398,13 +404,18 @@ def finish_continuation(base: ContinuationBase, engine: str, series: pd.DataFram
     move to DIR/segment-NN/.  Returns NN."""
     folder = base.folder
     stage = folder / CONTINUATION_DIR
-    append_series(stage / SNAPSHOT_DIR, folder / SNAPSHOT_DIR, base.sim_time,
-                  TIME_MATCH * max(1.0, abs(base.sim_time)))
+    limit = base.sim_time + TIME_MATCH * max(1.0, abs(base.sim_time))
+    append_series(stage / SNAPSHOT_DIR, folder / SNAPSHOT_DIR, base.sim_time, limit - base.sim_time)
+    try:  # everything that can fail before the first write beyond the snapshots
+        text = timeseries_text(series)
+        series = pd.read_csv(io.StringIO(text))  # the means of the series as written
+        summary.update(flux_summary(series))
+        summary["analysis"] = run_analysis(folder, series)
+    except Exception:
+        drop_after(folder / SNAPSHOT_DIR, limit)  # the run's snapshots as they were
+        raise
     shutil.rmtree(stage / SNAPSHOT_DIR, ignore_errors=True)
-    write_timeseries(folder, series)
-    series = read_timeseries(folder)  # the means of the series as written, as a first run's
-    summary.update(flux_summary(series))
-    summary["analysis"] = run_analysis(folder, series)
+    write_atomic(folder / TIMESERIES_FILE, text)
     staged_state = state_file(stage, engine)
     record_state(folder, engine, float(series["t"].iloc[-1]), scene, staged_state)
     os.replace(staged_state, state_file(folder, engine))

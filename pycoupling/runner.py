@@ -195,5 +195,12 @@ def continue_run(scene: Scene, engine: str, folder: str | Path, progress: bool =
     summary["wall_time_s"] = sum(float(s["wall_time_s"] or 0.0) for s in segments)
     summary["finished_at"] = segments[-1]["finished_at"]
     summary["provenance"] = _provenance(engine, stage)
-    finish_continuation(base, engine, merged, summary, scene)
+    try:
+        finish_continuation(base, engine, merged, summary, scene)
+    except Exception as exc:  # the merge failed before writing beyond the snapshots,
+        # which it put back: recorded as a failed continuation, the run kept as it was
+        record_continuation_failure(base, f"{type(exc).__name__}: {exc}", type(exc).__name__,
+                                    traceback.format_exc(), wall)
+        discard_continuation(folder, keep=True)
+        raise
     return summary

@@ -116,6 +116,22 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def drop_after(folder: Path, limit: float) -> list[tuple[int, float, str]]:
+    """Delete the snapshots of `folder` taken after time `limit` (times.csv and
+    grains.pvd rewritten atomically); returns the rows kept."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = read_times(folder)
+    kept = [row for row in rows if row[1] <= limit]
+    if len(kept) < len(rows):
+        _write_text(folder / TIMES_FILE, "".join(f"{i},{t!r},{name}\n" for i, t, name in kept))
+        _write_text(folder / PVD_FILE, pvd_text(kept))
+        for row in rows:
+            if row[1] > limit:
+                (folder / row[2]).unlink(missing_ok=True)
+    return kept
+
+
 def append_series(source: Path, target: Path, after: float, tolerance: float) -> int:
     """Move the snapshots of the folder `source` taken after time `after` to the
     end of the series in the folder `target` (a continued run's snapshots
@@ -129,13 +145,7 @@ def append_series(source: Path, target: Path, after: float, tolerance: float) ->
     source, target = Path(source), Path(target)
     limit = after + tolerance
     new = sorted((row for row in read_times(source) if row[1] > limit), key=lambda row: row[1])
-    target.mkdir(parents=True, exist_ok=True)
-    times = []
-    for row in read_times(target):
-        if row[1] > limit:
-            (target / row[2]).unlink(missing_ok=True)
-        else:
-            times.append(row)
+    times = drop_after(target, limit)
     index = max((i for i, _, _ in times), default=-1)
     for _, t, name in new:
         index += 1

@@ -190,3 +190,31 @@ def test_snapshots_join_without_repeating_the_saved_time(tmp_path):
     assert moved == 2 and times == [118.0, t_saved, 122.0, 124.0]
     assert sorted(p.name for p in first.glob("*.vtu")) == [f"grains_00000{i}.vtu" for i in range(4)]
     assert [s.t for s in read_snapshots(tmp_path / "run")] == times
+
+
+def test_a_merge_that_fails_leaves_the_run_as_it_was(tmp_path, capsys, monkeypatch):
+    """The whole run's analysis fails after the continuation ran: the run's series,
+    state and snapshots stay as they were (the snapshots joined are taken back),
+    the failure is in its summary, and the run continues later."""
+    import pycoupling.results as results
+
+    run = tmp_path / "run"
+    assert cli("--out", str(run), "--set", "run.duration=1") == 0
+    before = {k: v for k, v in folder_digest(run).items() if k != "summary.json"}
+    real = results.run_analysis
+
+    def broken(folder, series=None):
+        raise ValueError("snapshot times must increase")
+
+    monkeypatch.setattr(results, "run_analysis", broken)
+    capsys.readouterr()
+    with pytest.raises(ValueError):
+        cli("--continue", str(run), "--set", "run.duration=1")
+    after = {k: v for k, v in folder_digest(run).items()
+             if k != "summary.json" and not k.startswith("continuation.failed")}
+    assert after == before
+    s = json.loads((run / "summary.json").read_text())
+    assert s["sim_time"] == 1.0 and s["continuation_failures"][0]["error_type"] == "ValueError"
+    monkeypatch.setattr(results, "run_analysis", real)
+    assert cli("--continue", str(run), "--set", "run.duration=1") == 0
+    assert [s.t for s in read_snapshots(run)] == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
