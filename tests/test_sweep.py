@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -349,3 +350,27 @@ def test_the_finite_size_study_expands_into_replicated_runs(tmp_path):
     with pytest.raises(SweepError, match="study.size.widths"):
         plan(load_sweep(write_sweep(tmp_path, extra=extra.replace("[10.0, 20.0, 40.0]",
                                                                   "[]"))))
+
+
+def test_an_infinite_error_bar_read_back_from_summaries_is_a_number(tmp_path):
+    """summary.json holds an infinite Q_s_err as "inf" (a run too short for an
+    error bar, as in the install check's 2 t0 sweep): the saturation table reads
+    it back as a number, and the cross-code table is built from it."""
+    import json as json_
+    from pycoupling.report.runs import saturation_table
+    from pycoupling.report.sweep_report import cross_code
+
+    rows = []
+    for engine in ("edmd", "liggghts"):
+        folder = tmp_path / "runs" / engine
+        folder.mkdir(parents=True)
+        (folder / "summary.json").write_text(json_.dumps(
+            {"status": "ok", "analysis": {"Q_s": 0.5, "Q_s_err": "inf", "saturated": False,
+                                          "t_sat": 0.0, "extra_time": 1.0}}))
+        rows.append({"folder": engine, "engine": engine, "profile": "log", "u_star": 0.4,
+                     "state": "done", "duration": 2.0, "pair_key": "p", "point_key": "q",
+                     "bed_sha": "b"})
+    sat = saturation_table(tmp_path, pd.DataFrame(rows))
+    assert sat["Q_s_err"].dtype == float and np.isinf(sat["Q_s_err"]).all()
+    pairs = cross_code(sat)
+    assert len(pairs) == 1 and pairs["agree"].isna().all()  # an infinite error: undecided

@@ -17,6 +17,11 @@ from ..results import BED_FILE, read_summary, run_analysis, run_state
 from ..sweepplan import SweepPlan, read_plan
 
 
+#: the numeric fields of a run's analysis (pycoupling.results.run_analysis)
+ANALYSIS_NUMBERS = ("Q_s", "Q_s_err", "t_sat", "n_eff", "g", "tau_int", "drift", "drift_err",
+                    "relaxation_time", "extra_time", "extra_time_rough", "bottom_moving",
+                    "moving_layers", "rest_layers")
+
 def _sha(path: Path) -> str:
     try:
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
@@ -103,6 +108,10 @@ def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None 
     for col in SATURATION_COLUMNS:
         if col not in frame.columns:
             frame[col] = np.nan
+    # summary.json writes an infinite value as "inf" (JSON has none): numbers again
+    for col in ANALYSIS_NUMBERS:
+        if col in frame.columns:
+            frame[col] = pd.to_numeric(frame[col], errors="coerce")
     frame["saturated"] = frame["saturated"].fillna(False).astype(bool)
     frame["bed_exhausted"] = frame["bed_exhausted"].astype(object)
     frame["exclude"] = [exclusion(row) for row in frame.to_dict("records")]
