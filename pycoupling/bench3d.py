@@ -5,10 +5,10 @@
     40 x 40 d box (about 11 layers) and 200,000 grains in 100 x 100 d;
   - kernels2d / kernels3d: nanoseconds per call of the 2D kernels of
     pycoupling.edmd.kernels and of their 3D forms fed the same planar input
-    (z parts 0), the cost of one code path for both dimensions.  For a ratio
-    measured in one run, time the two parts against each other:
-        farm-bench --vs '.venv/bin/python -m pycoupling.bench3d --part kernels2d' -- \\
-            .venv/bin/python -m pycoupling.bench3d --part kernels3d
+    (z parts 0), the cost of one code path for both dimensions.  For a ratio,
+    time the two parts in turn, several times each (e.g. /usr/bin/time -v):
+        .venv/bin/python -m pycoupling.bench3d --part kernels2d
+        .venv/bin/python -m pycoupling.bench3d --part kernels3d
 
     python -m pycoupling.bench3d [--part deposition|kernels2d|kernels3d] [--repeat R]
 """
