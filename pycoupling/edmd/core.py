@@ -417,28 +417,50 @@ def predict(st, i, now):
             best, kind, partner = t, EV_LID, -1
     # mobile neighbours first (a cheap quadratic each), then the static ones with
     # the horizon shrunk to the best time so far (a quartic each, mostly skipped)
+    # The cells are those of neighbour_cell, in its order (ties keep the first
+    # found), with the wrapped indices worked out once: this is the hottest loop.
+    ncx, ncy = st.ncx, st.ncy
+    cx, cy = st.cx[i], st.cy[i]
+    x_left = cx - 1 if cx > 0 else ncx - 1  # at least 3 cells along x and z
+    x_right = cx + 1 if cx < ncx - 1 else 0
+    nz = 3 if is3d(st) else 1
     any_static = False
     for static_pass in range(2):
         if static_pass == 1 and not any_static:
             break
-        for n in range(n_neighbour_cells(st)):
-            c = neighbour_cell(st, i, n)
-            if c < 0:
-                continue
-            k = st.head[c]
-            while k >= 0:
-                if k != i:
-                    if is_static(st, k):
-                        any_static = True
-                        if static_pass == 1:
-                            t = static_time(st, i, k, now, best)
-                            if t < best:
-                                best, kind, partner = t, EV_COLL, k
-                    elif static_pass == 0:
-                        t = mobile_time(st, i, k, now)
-                        if t < best:
-                            best, kind, partner = t, EV_COLL, k
-                k = st.nxt[k]
+        for dz in range(nz):
+            zz = 0
+            if is3d(st):
+                zz = st.cz[i] + dz - 1
+                if zz < 0:
+                    zz += st.ncz
+                elif zz >= st.ncz:
+                    zz -= st.ncz
+            for dy in range(3):
+                yy = cy + dy - 1
+                if st.periodic_y:
+                    if yy < 0:
+                        yy += ncy
+                    elif yy >= ncy:
+                        yy -= ncy
+                elif yy < 0 or yy >= ncy:
+                    continue
+                row = (zz * ncy + yy) * ncx
+                for dx in range(3):
+                    k = st.head[row + (x_left if dx == 0 else (cx if dx == 1 else x_right))]
+                    while k >= 0:
+                        if k != i:
+                            if is_static(st, k):
+                                any_static = True
+                                if static_pass == 1:
+                                    t = static_time(st, i, k, now, best)
+                                    if t < best:
+                                        best, kind, partner = t, EV_COLL, k
+                            elif static_pass == 0:
+                                t = mobile_time(st, i, k, now)
+                                if t < best:
+                                    best, kind, partner = t, EV_COLL, k
+                        k = st.nxt[k]
     count = st.count[partner] if kind == EV_COLL else 0
     set_event(st, i, now + best, kind, partner, count)
 
