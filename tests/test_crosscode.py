@@ -334,6 +334,34 @@ def test_timestep_check_pairs_the_beds():
     assert one["converged"] is None and one["n_beds"] == 1
 
 
+def test_the_verdict_reads_a_continued_run_over_its_planned_length(tmp_path):
+    """A flux-law run that the sweep continued (480 t0) is judged by the
+    cross-code studies over its planned 120 t0, like their own runs: the
+    analysis of the series' first part, not of the whole."""
+    from analysis.saturation import detect_saturation
+    from pycoupling.report.runs import at_planned_length
+
+    rng = np.random.default_rng(3)
+    t = np.arange(0.25, 480.0 + 1e-9, 0.25)
+    flux = np.where(t <= 120.0, 1.0, 2.0) + 0.05 * rng.standard_normal(t.size)
+    for name in ("continued", "own"):
+        (tmp_path / "runs" / name).mkdir(parents=True)
+    pd.DataFrame({"t": t, "flux": flux}).to_csv(tmp_path / "runs" / "continued" /
+                                                "timeseries.csv", index=False)
+    frame = pd.DataFrame({"folder": ["continued", "own"], "state": ["done", "done"],
+                          "duration": [480.0, 120.0], "planned_duration": [120.0, 120.0],
+                          "Q_s": [1.9, 0.7], "Q_s_err": [0.01, 0.02], "saturated": [True, False],
+                          "reasons": ["", "short"]})
+    got = at_planned_length(tmp_path, frame)
+    first = detect_saturation(t[t <= 120.0], flux[t <= 120.0])
+    assert got.loc[0, "Q_s"] == pytest.approx(first.mean, rel=1e-12)
+    assert got.loc[0, "Q_s_err"] == pytest.approx(first.error, rel=1e-12)
+    assert abs(got.loc[0, "Q_s"] - 1.0) < 5 * got.loc[0, "Q_s_err"]  # the first plateau
+    assert got.loc[0, "duration"] == 120.0
+    # a run at its planned length is left as it was (its folder has no series at all)
+    assert got.loc[1].to_dict() == frame.loc[1].to_dict()
+
+
 # -- end to end: a tiny sweep with both studies and its report ------------------------------
 @pytest.mark.liggghts
 def test_tiny_cross_code_sweep_and_its_verdict(tmp_path):

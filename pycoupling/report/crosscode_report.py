@@ -6,7 +6,11 @@ figures/hard_limit.png, figures/matched_ratio.png, figures/grains_matched_*.png.
 
 Order of ``crosscode_section``:
 1. the points of both studies, each with its run's saturation analysis
-   (analysis.saturation: Q_s and its error over [t_sat, end]) by hash;
+   (analysis.saturation: Q_s and its error over [t_sat, end]) by hash, over
+   the run's planned length (pycoupling.report.runs.at_planned_length: the
+   flux-law runs that the studies share may have been continued, the
+   studies' own runs are not; a ratio of runs of 480 and 120 t0 would mix
+   transients with plateaus);
 2. per point of [study.hard_limit] (a profile at one u*): the verdict
    (analysis.crosscode.why_they_differ: the three ratios and the factors,
    bed by bed, then over beds) and the time-step checks;
@@ -41,7 +45,7 @@ from ..results import read_summary, write_atomic
 from ..sweepplan import SweepPlan
 from .grain_report import grain_statistics
 from .markdown import fmt, md_table
-from .runs import saturation_table
+from .runs import at_planned_length, saturation_table
 
 #: causes of a difference that this section does not measure (named when one is left)
 NOT_MEASURED = (
@@ -60,7 +64,10 @@ def _runs(out: Path, table: pd.DataFrame, hashes: set) -> pd.DataFrame:
     if not len(sub):
         return pd.DataFrame(columns=["folder", "state", "Q_s", "Q_s_err", "saturated",
                                      "wall_time_s", "duration"]).rename_axis("hash")
-    return saturation_table(out, sub).drop_duplicates("hash").set_index("hash")
+    # one length for every run: the flux-law runs that the studies share are
+    # continued by the sweep, the studies' own runs are not
+    return at_planned_length(out, saturation_table(out, sub)).drop_duplicates("hash") \
+        .set_index("hash")
 
 
 def point_frame(out: Path, table: pd.DataFrame, plan: SweepPlan) -> pd.DataFrame:
@@ -223,7 +230,10 @@ def _verdict_part(out: Path, frame: pd.DataFrame, fig_dir: Path, found: dict) ->
         "Every quantity is formed on each bed (the same bed.seed in both engines), then "
         "averaged over the beds (analysis.crosscode): a ratio per bed cancels what a bed does to "
         "both engines alike, and the scatter of the per-bed values between beds enters the error "
-        "bar (analysis.replicas.combine_replicas). LIGGGHTS' hard limit of each bed is its Q_s "
+        "bar (analysis.replicas.combine_replicas). Every run is read over its planned length "
+        "(its scene's run.duration): the sweep continues the flux-law runs that this study "
+        "shares, not its own runs, and a ratio of a continued run to one that was not would "
+        "mix a plateau with a transient. LIGGGHTS' hard limit of each bed is its Q_s "
         "at three or more t_contact values extrapolated to t_contact -> 0 (analysis.hard_limit: "
         "weighted least squares, linear unless chi^2 rejects it); its softness factor shares "
         "the measurements with that fit and carries their correlation. A factor is a measured "
@@ -324,7 +334,9 @@ def _matched_part(out: Path, frame: pd.DataFrame, found: dict, fig_dir: Path) ->
     write_atomic(out / "matched.csv", table.to_csv(index=False, float_format="%.6g"))
     lines += [
         "The flux-law runs of both engines (one bed each) and, beside them, edmd on the same bed "
-        "with edmd.match (the forward mapping: Walton's rule fitted to LIGGGHTS' impacts). "
+        "with edmd.match (the forward mapping: Walton's rule fitted to LIGGGHTS' impacts), "
+        "each over its planned length as in the verdict (a continued flux-law run over its "
+        "first run.duration). "
         "Error bars: each run's own, widened by the relative bed-to-bed scatter of the same "
         "ratio that the verdict measured for the profile (`bed scatter`; assumed alike at all "
         "u*: near the threshold, where transport comes and goes, it is likely larger). Table: "

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.saturation import continuation_plan
+from analysis.saturation import continuation_plan, detect_saturation
 
-from ..results import BED_FILE, read_summary, run_analysis, run_state
+from ..results import BED_FILE, read_summary, read_timeseries, run_analysis, run_state
 from ..sweepplan import SweepPlan, read_plan
 
 
@@ -129,4 +129,31 @@ def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None 
         failed = frame["continuation_failed"].fillna("") != ""
         frame.loc[failed, "continuation"] = "continuation failed: " + \
             frame.loc[failed, "continuation_failed"]
+    return frame
+
+
+def at_planned_length(out: Path, frame: pd.DataFrame) -> pd.DataFrame:
+    """`frame` (``saturation_table``'s rows) with the saturation analysis of
+    every continued run redone over its first ``planned_duration`` t0: what
+    the run gave before the sweep continued it (a continued run repeats its
+    first part exactly).  For studies that compare runs of one length when the
+    sweep continues only some of them (the flux-law runs that a study
+    shares); the bed-exhaustion fields are left as the whole run's."""
+    frame = frame.copy()
+    longer = (frame["state"] == "done") & (frame["duration"] > frame["planned_duration"] + 1e-9)
+    for i in frame.index[longer]:
+        planned = float(frame.at[i, "planned_duration"])
+        try:
+            series = read_timeseries(Path(out) / "runs" / frame.at[i, "folder"])
+            part = series[series["t"] <= planned * (1 + 1e-9)]
+            sat = detect_saturation(part["t"].to_numpy(float), part["flux"].to_numpy(float))
+            row = sat.as_row()
+        except Exception as exc:  # noqa: BLE001 - a broken run must not stop the report
+            row = {"Q_s": math.nan, "Q_s_err": math.nan, "saturated": False,
+                   "reasons": f"analysis over the planned {planned:g} t0 failed: {exc}"}
+        row.pop("duration", None)
+        for key, value in row.items():
+            if key in frame.columns:
+                frame.at[i, key] = value
+        frame.at[i, "duration"] = planned
     return frame
