@@ -39,8 +39,9 @@ def scene_value(scene: Scene, dotted: str):
 
 def check_source(scene: Scene, match: dict, name: str) -> None:
     """SceneError unless the scene has the settings the match was fitted for
-    (the event-driven grains must be spheres, q = 2/5, as LIGGGHTS' are)."""
-    if scene.grains.mass_model != "sphere":
+    (the event-driven grains must be spheres, q = 2/5, as LIGGGHTS' are: in 3D
+    they are, whatever grains.mass_model says)."""
+    if scene.grains.mass_model != "sphere" and not scene.is_3d:
         raise SceneError(f"grains.mass_model = {scene.grains.mass_model!r} is not allowed with "
                          f"edmd.match = {name!r}: 'sphere' (the match reproduces LIGGGHTS' "
                          "spheres, q = 2/5)")

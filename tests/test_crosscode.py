@@ -51,6 +51,18 @@ def test_a_match_made_for_other_settings_is_refused_before_anything_is_written(t
     assert not (tmp_path / "run").exists()
 
 
+def test_a_match_needs_spheres_which_3d_grains_always_are():
+    from pycoupling.matching import apply_match
+
+    with pytest.raises(SceneError, match="mass_model = 'disk' is not allowed"):
+        apply_match(load_scene("saltation-log", {**SMALL, "grains.mass_model": "disk",
+                                                 "edmd.match": "liggghts"}))
+    scene = load_scene("saltation-log-3d", {"grains.mass_model": "disk",
+                                            "edmd.match": "liggghts"})
+    matched = apply_match(scene)  # spheres in 3D, whatever mass_model says
+    assert matched.grains.beta0 != scene.grains.beta0 and matched.edmd.match == "none"
+
+
 # -- part 2: short contacts in the bed decks ----------------------------------------------
 def test_short_contacts_get_hard_particles_in_the_bed_deck():
     """LIGGGHTS refuses Y > 1 GPa in SI units without 'hard_particles yes'
