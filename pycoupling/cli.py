@@ -1,4 +1,4 @@
-"""Command line: pycoupling run | scenes | sweep | report | collide | bench (also
+"""Command line: pycoupling run | bed | scenes | sweep | report | collide | bench (also
 ``python -m pycoupling``).
 
 Exit status: 0 when everything asked for finished; 1 when a run failed (for a
@@ -46,6 +46,19 @@ def _run(args: argparse.Namespace) -> int:
     if "mean_flux" in summary:
         line += f", mean flux {summary['mean_flux']:.4g} +- {summary['mean_flux_err']:.2g}"
     print(line + f" -> {out}")
+    return 0
+
+
+def _bed(args: argparse.Namespace) -> int:
+    from .bed import write_bed
+    from .results import final_bed
+
+    bed, t = final_bed(Path(args.run_folder))
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise PathError(f"--out {out}: no folder {out.parent}")
+    write_bed(bed, out)
+    print(f"{bed.n} grains of {args.run_folder} at t = {t:.6g} t0 -> {out}")
     return 0
 
 
@@ -154,6 +167,11 @@ def parser() -> argparse.ArgumentParser:
                      "run.wall_time_limit, the same engine)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
+    bed = sub.add_parser("bed", help="write a finished run's grains at its last snapshot as a "
+                         "bed file (for --bed)")
+    bed.add_argument("run_folder", help="a finished run folder with snapshots")
+    bed.add_argument("--out", required=True, help="the bed CSV to write")
+    bed.set_defaults(func=_bed)
     scenes = sub.add_parser("scenes", help="list the shipped scenes")
     scenes.set_defaults(func=_scenes)
     sweep = sub.add_parser("sweep", help="run a sweep file and write its report")

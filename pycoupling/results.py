@@ -68,10 +68,11 @@ from analysis.exhaustion import bed_exhaustion
 from analysis.saturation import detect_saturation
 from analysis.stats import blocking_error
 
-from .bed import read_bed
+from .bed import Bed, overlaps, read_bed
 from .errors import PathError, StateError
 from .scene import Scene
-from .snapshots import SNAPSHOT_DIR, Snapshot, append_series, drop_after, read_snapshots
+from .snapshots import (SNAPSHOT_DIR, Snapshot, append_series, drop_after, read_snapshot,
+                        read_snapshots, read_times)
 
 SUMMARY_FILE = "summary.json"
 TIMESERIES_FILE = "timeseries.csv"
@@ -468,3 +469,35 @@ def _plain(obj):
     if isinstance(obj, Path):
         return str(obj)
     return obj
+
+
+def final_bed(folder: Path) -> tuple[Bed, float]:
+    """The grains of a finished bed run at its last snapshot, as a bed of the
+    run's box (velocities and spins dropped: the grains start at rest), and
+    that snapshot's time: to start both engines from a bed that one of them
+    has relaxed (a 3D deposition bed compacts under the event-driven engine,
+    README '3D beds').  StateError for a folder that is not a finished run,
+    has no snapshots, or whose grains overlap there (a soft-sphere run's
+    contacts do: a bed must not)."""
+    folder = Path(folder)
+    if run_state(folder) != "done" or not (folder / BED_FILE).exists():
+        raise StateError(f"{folder}: not a finished bed run (no summary.json with status ok, "
+                         f"{TIMESERIES_FILE} and {BED_FILE})")
+    times = read_times(folder / SNAPSHOT_DIR)
+    if not times:
+        raise StateError(f"{folder}: the run has no snapshots; run it with "
+                         "run.snapshot_interval > 0 (a snapshot at its end: run.duration)")
+    _, t, name = times[-1]
+    snap = read_snapshot(folder / SNAPSHOT_DIR / name, t)
+    start = read_bed(folder / BED_FILE)
+    three = snap.dimensions == 3
+    bed = Bed(np.mod(snap.x, start.width), snap.y.copy(), snap.diameter.copy(),
+              snap.fixed.copy(), start.width,
+              np.mod(snap.z, start.depth) if three else None, start.depth if three else None)
+    bad = overlaps(bed, 1e-9)
+    if bad:
+        i, j, o = bad[0]
+        raise StateError(f"{folder}: at t = {t:.6g} t0 grains {i} and {j} overlap by {o:.3g} d "
+                         f"({len(bad)} overlapping pairs; at most 1e-9 d in a bed): soft "
+                         "contacts overlap, so take the bed from an edmd run")
+    return bed, t

@@ -91,3 +91,42 @@ def test_a_bed_that_would_take_hours_is_refused_at_once(tmp_path):
     assert "bed.n_grains = 10000000" in proc.stderr and not (tmp_path / "run").exists()
     assert ("would take about" in proc.stderr and "run.wall_time_limit" in proc.stderr) \
         or "of memory" in proc.stderr
+
+
+BED_RUN = ["--set", "box.width=10", "--set", "bed.n_grains=40", "--set", "fluid.u_star=0.5",
+           "--set", "run.duration=2", "--set", "run.output_interval=0.25", "--quiet"]
+
+
+def test_a_run_s_last_snapshot_becomes_a_bed_that_runs(tmp_path, capsys):
+    """`pycoupling bed RUN --out FILE`: the grains at the run's last snapshot,
+    exactly (positions and diameters, fixed grains kept), as a bed that a
+    second run starts from; a run without snapshots is refused with exit 2."""
+    import numpy as np
+
+    from pycoupling.bed import read_bed
+    from pycoupling.snapshots import read_snapshots
+
+    first = tmp_path / "first"
+    assert main(["run", "saltation-log", "--out", str(first), *BED_RUN,
+                 "--set", "run.snapshot_interval=1"]) == 0
+    assert main(["bed", str(first), "--out", str(tmp_path / "relaxed.csv")]) == 0
+    last = read_snapshots(first)[-1]
+    assert last.t == pytest.approx(2.0)
+    bed = read_bed(tmp_path / "relaxed.csv")
+    np.testing.assert_array_equal(bed.x, np.mod(last.x, 10.0))
+    np.testing.assert_array_equal(bed.y, last.y)
+    np.testing.assert_array_equal(bed.diameter, last.diameter)
+    np.testing.assert_array_equal(bed.fixed, last.fixed)
+    start = read_bed(first / "bed.csv")
+    assert np.any(bed.y != start.y)  # the grains moved: this is not the starting bed
+    assert main(["run", "saltation-log", "--out", str(tmp_path / "second"), *BED_RUN,
+                 "--bed", str(tmp_path / "relaxed.csv")]) == 0
+    capsys.readouterr()
+    bare = tmp_path / "bare"
+    assert main(["run", "saltation-log", "--out", str(bare), *BED_RUN]) == 0
+    capsys.readouterr()
+    assert main(["bed", str(bare), "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "no snapshots" in err and str(bare) in err and len(err.strip().splitlines()) == 1
+    assert main(["bed", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.csv")]) == 2
+    assert not (tmp_path / "x.csv").exists()
