@@ -131,35 +131,42 @@ def stability_chart(table: pd.DataFrame, path: Path, guards: dict | None = None)
 
 def finite_size_chart(points: pd.DataFrame, path: Path) -> Path:
     """Q_s per unit width against the box width (left) and the bed depth in
-    grain layers (right), one series per engine and profile, with the replica
-    counts beside the points and open symbols for points left out.
+    grain layers (right), a row per profile (their fluxes differ by orders of
+    magnitude), one series per engine, with the replica counts beside the
+    points and rings around points left out.
     points: engine, profile, series ('width' or 'depth'), x, Q_s, Q_s_err,
     n_replicas, excluded."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
-    for ax, series, xlabel in ((axes[0], "width", "box width L / d"),
-                               (axes[1], "depth", "bed depth / grain layers (N / L)")):
-        g = points[points["series"] == series]
-        for k, ((engine, profile), s) in enumerate(g.groupby(["engine", "profile"])):
-            s = s.sort_values("x")
-            style = ENGINE_STYLE.get(engine, dict(marker="^", label=engine))
-            ls = "-" if k % 2 == 0 else "--"
-            used = s["excluded"].fillna("") == ""
-            ax.errorbar(s["x"], s["Q_s"], yerr=np.where(np.isfinite(s["Q_s_err"]),
-                                                         s["Q_s_err"], 0.0),
-                        color=style.get("color"), marker=style["marker"], ls=ls, capsize=3,
-                        label=f"{engine}, {profile}")
-            ax.plot(s["x"][~used], s["Q_s"][~used], ls="none", marker="o", ms=12, mfc="none",
-                    color="0.4")
-            for _, r in s.iterrows():
-                ax.annotate(f"{int(r['n_replicas'])}", (r["x"], r["Q_s"]), fontsize=6,
-                            xytext=(4, 4), textcoords="offset points", color=style.get("color"))
-        if series == "width" and len(g):
-            ax.set_xscale("log")
-            ax.set_xticks(sorted(g["x"].unique()), [f"{v:g}" for v in sorted(g["x"].unique())])
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("Q_s / (m / t0 d)")
-        ax.set_title(f"saturated flux against {'box width' if series == 'width' else 'bed depth'}")
-        ax.legend(fontsize=7)
-    fig.text(0.01, -0.03, "Numbers beside the points: replicas (beds) averaged; grey rings: "
+    profiles = sorted(points["profile"].unique()) or [""]
+    fig, axes = plt.subplots(len(profiles), 2, figsize=(12, 4.2 * len(profiles)),
+                             squeeze=False, layout="constrained")
+    for row, profile in zip(axes, profiles):
+        for ax, series, xlabel in ((row[0], "width", "box width L / d"),
+                                   (row[1], "depth", "bed depth / grain layers (N / L)")):
+            g = points[(points["series"] == series) & (points["profile"] == profile)]
+            for engine, s in g.groupby("engine"):
+                s = s.sort_values("x")
+                style = ENGINE_STYLE.get(engine, dict(marker="^", label=engine))
+                used = s["excluded"].fillna("") == ""
+                ax.errorbar(s["x"], s["Q_s"], yerr=np.where(np.isfinite(s["Q_s_err"]),
+                                                             s["Q_s_err"], 0.0),
+                            color=style.get("color"), marker=style["marker"], capsize=3,
+                            label=engine)
+                ax.plot(s["x"][~used], s["Q_s"][~used], ls="none", marker="o", ms=12,
+                        mfc="none", color="0.4")
+                for _, r in s.iterrows():
+                    ax.annotate(f"{int(r['n_replicas'])}", (r["x"], r["Q_s"]), fontsize=6,
+                                xytext=(4, 4), textcoords="offset points",
+                                color=style.get("color"))
+            if series == "width" and len(g):
+                ax.set_xscale("log")
+                ax.set_xticks(sorted(g["x"].unique()), [f"{v:g}" for v in sorted(g["x"].unique())])
+                ax.set_xticks([], minor=True)
+            ax.set_ylim(bottom=0)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("Q_s / (m / t0 d)")
+            what = "box width" if series == "width" else "bed depth"
+            ax.set_title(f"{profile}: saturated flux against {what}")
+            ax.legend(fontsize=7)
+    fig.text(0.01, -0.02, "Numbers beside the points: replicas (beds) averaged; grey rings: "
              "points left out (not saturated or bed exhausted).", fontsize=7)
     return save_figure(fig, path)
