@@ -53,10 +53,10 @@ def _bed(args: argparse.Namespace) -> int:
     from .bed import write_bed
     from .results import final_bed
 
-    bed, t = final_bed(Path(args.run_folder))
     out = Path(args.out)
     if not out.parent.is_dir():
         raise PathError(f"--out {out}: no folder {out.parent}")
+    bed, t = final_bed(Path(args.run_folder))
     write_bed(bed, out)
     print(f"{bed.n} grains of {args.run_folder} at t = {t:.6g} t0 -> {out}")
     return 0
