@@ -475,10 +475,10 @@ def final_bed(folder: Path) -> tuple[Bed, float]:
     """The grains of a finished bed run at its last snapshot, as a bed of the
     run's box (velocities and spins dropped: the grains start at rest), and
     that snapshot's time: to start both engines from a bed that one of them
-    has relaxed (a 3D deposition bed compacts under the event-driven engine,
-    README '3D beds').  StateError for a folder that is not a finished run,
-    has no snapshots, or whose grains overlap there (a soft-sphere run's
-    contacts do: a bed must not)."""
+    has relaxed (a 3D deposition bed compacts under the event-driven engine:
+    README, 'Why edmd's 3D flux is lower').  StateError for a folder that is
+    not a finished run, has no snapshots, or whose grains overlap there (a
+    soft-sphere run's contacts do: a bed must not)."""
     folder = Path(folder)
     if run_state(folder) != "done" or not (folder / BED_FILE).exists():
         raise StateError(f"{folder}: not a finished bed run (no summary.json with status ok, "
