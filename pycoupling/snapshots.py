@@ -120,7 +120,6 @@ def drop_after(folder: Path, limit: float) -> list[tuple[int, float, str]]:
     """Delete the snapshots of `folder` taken after time `limit` (times.csv and
     grains.pvd rewritten atomically); returns the rows kept."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     rows = read_times(folder)
     kept = [row for row in rows if row[1] <= limit]
     if len(kept) < len(rows):
@@ -146,6 +145,9 @@ def append_series(source: Path, target: Path, after: float, tolerance: float) ->
     limit = after + tolerance
     new = sorted((row for row in read_times(source) if row[1] > limit), key=lambda row: row[1])
     times = drop_after(target, limit)
+    if not new:  # a run without snapshots gets no empty series
+        return 0
+    target.mkdir(parents=True, exist_ok=True)
     index = max((i for i, _, _ in times), default=-1)
     for _, t, name in new:
         index += 1

@@ -218,3 +218,14 @@ def test_a_merge_that_fails_leaves_the_run_as_it_was(tmp_path, capsys, monkeypat
     monkeypatch.setattr(results, "run_analysis", real)
     assert cli("--continue", str(run), "--set", "run.duration=1") == 0
     assert [s.t for s in read_snapshots(run)] == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
+
+
+def test_a_run_without_snapshots_stays_without_them_when_continued(tmp_path):
+    """No snapshots asked for: the continued run gets no empty series (an empty
+    grains.pvd that ParaView would open, and that has_snapshots would count)."""
+    run = tmp_path / "run"
+    sets = [s for s in SETS if not s.startswith("run.snapshot_interval")]
+    assert cli("--out", str(run), "--set", "run.duration=1", sets=sets) == 0
+    assert cli("--continue", str(run), "--set", "run.duration=1", sets=sets) == 0
+    assert json.loads((run / "summary.json").read_text())["sim_time"] == pytest.approx(2.0)
+    assert not (run / "snapshots").exists()

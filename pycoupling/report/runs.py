@@ -22,6 +22,7 @@ ANALYSIS_NUMBERS = ("Q_s", "Q_s_err", "t_sat", "n_eff", "g", "tau_int", "drift",
                     "relaxation_time", "extra_time", "extra_time_rough", "bottom_moving",
                     "moving_layers", "rest_layers")
 
+
 def _sha(path: Path) -> str:
     try:
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
