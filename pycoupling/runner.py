@@ -32,22 +32,29 @@ listed in the summary's ``continuation_failures``, and raises.
 """
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import time
 import traceback
+from contextlib import contextmanager
 from importlib import import_module
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
-from .bed import build_bed, check_bed, check_deposition_time, read_bed, write_bed
+from .bed import (Bed, bed_surface_height, build_bed, check_bed, check_deposition_time,
+                  read_bed, write_bed)
 from .errors import EngineError, StateError
 from .matching import apply_match, match_record
 from .provenance import provenance
 from .results import (BED_FILE, FAILED_CONTINUATION_DIR, continuation_base,
-                      discard_continuation, finish_continuation, flux_summary, make_folder,
-                      merge_series, record_continuation_failure, record_failure, record_state,
-                      read_timeseries, run_analysis, start_continuation, start_run, state_file,
-                      write_summary, write_timeseries)
-from .scene import Scene, SceneError, check_resources
+                      discard_continuation, final_bed, finish_continuation, flux_summary,
+                      make_folder, merge_series, read_summary, record_continuation_failure,
+                      record_failure, record_state, read_timeseries, run_analysis, run_state,
+                      start_continuation, start_run, state_file, write_summary,
+                      write_timeseries)
+from .scene import Scene, SceneError, check_resources, scene_from_dict
 
 ENGINES = ("edmd", "liggghts")
 
@@ -92,11 +99,13 @@ def _provenance(engine: str, out: Path) -> dict:
 
 
 def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False,
-              bed_file: str | Path | None = None) -> dict:
+              bed_file: str | Path | None = None, bed_cache: str | Path | None = None) -> dict:
     """Run `scene` on `engine` ('edmd' or 'liggghts') in folder `out`.
 
     bed_file: start from this bed instead of building one (cross-code runs
     share one bed); it must fit the scene (pycoupling.bed.check_bed).
+    bed_cache: where relaxed beds (bed.relax > 0) are kept and shared by the
+    runs that need the same one (a sweep's beds/ folder); default `out`.
     Returns the summary dict that is also written.
     """
     check_dimensions(scene, engine)
@@ -113,12 +122,21 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     start_run(out)
     if bed is None:
         bed = build_bed(scene, progress=progress)
-    write_bed(bed, out / BED_FILE)
     summary = {"scene": scene.to_dict(), "engine": engine, "seed": scene.run.seed,
                "bed_seed": scene.bed.seed, "n_grains": bed.n_mobile,
                "n_fixed": int(bed.n - bed.n_mobile), "match": match, "status": "running",
                "started_at": time.time()}
     summary.update(dimensions=scene.dimensions, grain_model=scene.grain_model)
+    if scene.bed.relax > 0:
+        start = time.perf_counter()
+        try:
+            bed, summary["bed_relax"] = relax_bed(scene, bed, Path(bed_cache or out), progress)
+        except EngineError as exc:
+            reason = f"the bed's relaxation (bed.relax = {scene.bed.relax:g}) failed: {exc}"
+            record_failure(out, summary, reason, type(exc).__name__,
+                           wall_time_s=time.perf_counter() - start)
+            raise type(exc)(reason, out) from None
+    write_bed(bed, out / BED_FILE)
     start = time.perf_counter()
     state = None if scene.is_gas else state_file(out, engine)
     try:
@@ -147,6 +165,73 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     summary["status"] = "ok"
     write_summary(out, summary)
     return summary
+
+
+def relaxation_scene(scene: Scene) -> Scene:
+    """The event-driven run that relaxes `scene`'s bed (bed.relax): the same
+    physics and bed, at edmd's default settings and with a fixed run table, so
+    that every run of the same physics and bed, on either engine and at any
+    engine setting, starts from the same relaxed grains."""
+    data = scene.to_dict()
+    data["bed"]["relax"] = 0.0
+    data["edmd"], data["liggghts"] = {}, {}
+    t = float(scene.bed.relax)
+    data["run"] = {"duration": t, "output_interval": min(0.25, t), "snapshot_interval": t,
+                   "seed": scene.run.seed, "wall_time_limit": scene.run.wall_time_limit}
+    return scene_from_dict(data)
+
+
+def _bed_digest(bed: Bed) -> str:
+    digest = hashlib.sha256()
+    for a in (bed.x, bed.y, bed.diameter, bed.fixed, bed.z):
+        if a is not None:
+            digest.update(np.ascontiguousarray(a).tobytes())
+    return digest.hexdigest()[:12]
+
+
+@contextmanager
+def _locked(path: Path):
+    """An exclusive lock on `path` (created): one process relaxes a bed, the
+    others that need it wait and then read it."""
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def relax_bed(scene: Scene, bed: Bed, cache: Path, progress: bool = False) -> tuple[Bed, dict]:
+    """`bed` relaxed by the flow of `scene` for bed.relax t0 on the event-driven
+    engine (relaxation_scene), in the run folder cache/relax-<digest of that
+    scene and bed>, and a record of it for the run's summary.  The relaxed bed
+    is that run's grains at its end, at rest (pycoupling.results.final_bed);
+    a finished relaxation is reused, so the runs of a cross-code pair share
+    one.  A relaxation that failed is not retried (engine failures are
+    deterministic): its EngineError is raised again, naming its folder."""
+    relax = relaxation_scene(scene)
+    key = hashlib.sha256(f"{relax.canonical_json()}\n{_bed_digest(bed)}".encode()).hexdigest()
+    folder = make_folder(cache, "bed cache") / f"relax-{key[:12]}"
+    with _locked(cache / f"{folder.name}.lock"):
+        state = run_state(folder)
+        if state == "failed":
+            failed = read_summary(folder) or {}
+            raise EngineError(f"it failed before: {failed.get('reason')}; remove the folder "
+                              "to try again", folder)
+        reused = state == "done"
+        if not reused:
+            initial = write_bed(bed, cache / f"{folder.name}.initial.csv")
+            try:
+                run_scene(relax, "edmd", folder, progress, bed_file=initial)
+            finally:
+                initial.unlink()
+        relaxed, t = final_bed(folder)
+    done = read_summary(folder) or {}
+    y0 = bed_surface_height(bed.y, bed.diameter, bed.width, depth=bed.depth)
+    y1 = bed_surface_height(relaxed.y, relaxed.diameter, relaxed.width, depth=relaxed.depth)
+    return relaxed, {"duration": t, "folder": str(folder), "reused": reused,
+                     "wall_time_s": done.get("wall_time_s"), "surface_before": y0,
+                     "surface_after": y1, "mean_flux": done.get("mean_flux")}
 
 
 def _segment(summary: dict, t_end: float) -> dict:

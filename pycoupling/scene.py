@@ -189,6 +189,15 @@ class Bed:
     'random': non-overlapping random placement at area_fraction (gas scenes;
     in 3D at volume_fraction, default 0.3);
     'file': read from `file` (a bed CSV written by pycoupling.bed).
+
+    relax: t0 of the scene's own flow on the event-driven engine (at its
+    default settings, whatever the [edmd] table says) before the run; the
+    grains where that leaves them, at rest, are the run's bed on either
+    engine, and the fluid is anchored at that bed's surface.  0 (default): the
+    bed as built.  Why: a deposition bed compacts under the flow, edmd's the
+    most (no static friction), and its surface sinks under a fluid anchored at
+    the initial surface; a relaxed bed separates that from the flux (README,
+    'Bed preparation').  pycoupling.runner.prepare_bed.
     """
     n_grains: int = 1000
     method: str = "deposition"
@@ -196,6 +205,7 @@ class Bed:
     area_fraction: float = 0.3
     volume_fraction: float | None = None
     file: str | None = None
+    relax: float = 0.0
 
     def validate(self) -> None:
         _check(isinstance(self.n_grains, int) and not isinstance(self.n_grains, bool)
@@ -214,6 +224,8 @@ class Bed:
         if self.method == "file":
             _check(isinstance(self.file, str) and self.file != "", "bed.file", self.file,
                    "a path to a bed CSV when bed.method = 'file'")
+        _check(_is_number(self.relax) and 0.0 <= self.relax <= 1e4, "bed.relax", self.relax,
+               "a number of t0 in [0, 1e4] (0: no relaxation)")
 
 
 @dataclass(frozen=True)
@@ -386,6 +398,10 @@ class Liggghts:
         _check(isinstance(self.vtk, bool), "liggghts.vtk", self.vtk, "true or false")
 
 
+# Keys added after run folders existed, at the default that reproduces them.
+IDENTITY_DEFAULTS = {("bed", "relax"): 0.0}
+
+
 @dataclass(frozen=True)
 class Scene:
     name: str = "scene"
@@ -407,6 +423,8 @@ class Scene:
 
     def _validate_together(self) -> None:
         if self.bed.method == "random":
+            _check(self.bed.relax == 0, "bed.relax", self.bed.relax,
+                   "0 when bed.method = 'random' (a gas has no bed to relax)")
             _check(self.box.periodic_y, "box.periodic_y", self.box.periodic_y,
                    "true when bed.method = 'random' (a gas fills a periodic square box)")
             _check(self.box.width is None, "box.width", self.box.width,
@@ -515,9 +533,20 @@ class Scene:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    def identity_dict(self) -> dict:
+        """to_dict without the keys that are at a default which leaves the
+        physics as it was before they existed (IDENTITY_DEFAULTS): the basis of
+        every hash and digest, so that run folders made before such a key was
+        added keep their names and can still be continued."""
+        data = self.to_dict()
+        for (table, key), default in IDENTITY_DEFAULTS.items():
+            if data[table][key] == default:
+                del data[table][key]
+        return data
+
     def canonical_json(self) -> str:
         """Parameters as sorted JSON: the basis of a run's hash."""
-        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return json.dumps(self.identity_dict(), sort_keys=True, separators=(",", ":"))
 
     def digest(self, length: int = 12) -> str:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:length]
@@ -525,7 +554,7 @@ class Scene:
     def continuation_digest(self, length: int = 12) -> str:
         """The digest of everything a continued run must share with the run it
         continues: the whole scene but run.duration and run.wall_time_limit."""
-        data = self.to_dict()
+        data = self.identity_dict()
         data["run"] = {k: v for k, v in data["run"].items()
                        if k not in ("duration", "wall_time_limit")}
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))

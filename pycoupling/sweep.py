@@ -79,6 +79,8 @@ from .studies import failure_is_outcome, is_continuable, study_points, study_run
 from .sweepfile import RunSpec, SweepError, SweepSpec, run_hash
 from .sweepplan import write_plan
 
+BEDS_DIR = "beds"  # OUT/beds/: the relaxed beds (bed.relax) that the runs share
+
 
 def plan(spec: SweepSpec) -> list[RunSpec]:
     """Every run of the sweep, each scene validated before anything runs."""
@@ -160,12 +162,12 @@ def execute_run(scene: Scene, engine: str, folder: str) -> dict:
     """
     from .runner import run_scene
 
-    out = Path(folder)
+    out = Path(folder)  # OUT/runs/<run>/
     out.mkdir(parents=True, exist_ok=True)
     _log(out, f"start {engine}")
     start = time.perf_counter()
     try:
-        summary = run_scene(scene, engine, out)
+        summary = run_scene(scene, engine, out, bed_cache=out.parent.parent / BEDS_DIR)
         _log(out, f"ok in {time.perf_counter() - start:.2f} s")
         return {"folder": folder, "status": "ok", "reason": "",
                 "wall_time_s": summary.get("wall_time_s"),

@@ -143,7 +143,7 @@ class RunSpec:
     def point_key(self) -> str:
         """Equal for the replicas of one point: the engine and the scene but its
         bed.seed, within one study."""
-        data = self.scene.to_dict()
+        data = self.scene.identity_dict()
         data["bed"] = {k: v for k, v in data["bed"].items() if k != "seed"}
         text = json.dumps([self.study, self.engine, data], sort_keys=True,
                           separators=(",", ":"))
@@ -168,7 +168,7 @@ def run_hash(scene: Scene, engine: str, length: int = 12) -> str:
 
 
 def physics_digest(scene: Scene, length: int = 12) -> str:
-    data = scene.to_dict()
+    data = scene.identity_dict()
     part = {k: data[k] for k in PHYSICS_TABLES}
     text = json.dumps(part, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:length]
