@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import json
 import time
 import traceback
 from contextlib import contextmanager
@@ -45,7 +46,7 @@ import numpy as np
 from . import __version__
 from .bed import (Bed, bed_surface_height, build_bed, check_bed, check_deposition_time,
                   read_bed, write_bed)
-from .errors import EngineError, StateError
+from .errors import EngineError, StateError, WallClockError
 from .matching import apply_match, match_record
 from .provenance import provenance
 from .results import (BED_FILE, FAILED_CONTINUATION_DIR, continuation_base,
@@ -208,14 +209,19 @@ def relax_bed(scene: Scene, bed: Bed, cache: Path, progress: bool = False) -> tu
     is that run's grains at its end, at rest (pycoupling.results.final_bed);
     a finished relaxation is reused, so the runs of a cross-code pair share
     one.  A relaxation that failed is not retried (engine failures are
-    deterministic): its EngineError is raised again, naming its folder."""
+    deterministic): its EngineError is raised again, naming its folder; one
+    stopped by the wall-clock limit is run again."""
     relax = relaxation_scene(scene)
-    key = hashlib.sha256(f"{relax.canonical_json()}\n{_bed_digest(bed)}".encode()).hexdigest()
-    folder = make_folder(cache, "bed cache") / f"relax-{key[:12]}"
+    # the wall-clock limit is left out: it does not change the relaxed bed
+    ident = relax.identity_dict()
+    del ident["run"]["wall_time_limit"]
+    text = json.dumps(ident, sort_keys=True, separators=(",", ":")) + "\n" + _bed_digest(bed)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    folder = make_folder(cache, "bed cache") / f"relax-{digest}"
     with _locked(cache / f"{folder.name}.lock"):
         state = run_state(folder)
-        if state == "failed":
-            failed = read_summary(folder) or {}
+        failed = (read_summary(folder) or {}) if state == "failed" else {}
+        if failed and failed.get("error_type") != WallClockError.__name__:
             raise EngineError(f"it failed before: {failed.get('reason')}; remove the folder "
                               "to try again", folder)
         reused = state == "done"
