@@ -56,6 +56,7 @@ from .results import (BED_FILE, FAILED_CONTINUATION_DIR, continuation_base,
                       start_continuation, start_run, state_file, write_summary,
                       write_timeseries)
 from .scene import Scene, SceneError, check_resources, scene_from_dict
+from .snapshots import read_snapshots
 
 ENGINES = ("edmd", "liggghts")
 
@@ -168,18 +169,32 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     return summary
 
 
-def relaxation_scene(scene: Scene) -> Scene:
-    """The event-driven run that relaxes `scene`'s bed (bed.relax): the same
-    physics and bed, at edmd's default settings and with a fixed run table, so
-    that every run of the same physics and bed, on either engine and at any
-    engine setting, starts from the same relaxed grains."""
+# After the flow, the grains settle with the fluid at rest for this long (t0): a
+# grain falls from 20 d in 6.3 t0, and the drag (tau = 1 t0) and the collisions
+# take out what is left.  Measured (40 d box, 7.5 layers, after 40 t0 of log
+# u* = 0.6 and parabolic 2.5): every grain asleep by 18 t0, kinetic energy 0.37
+# and 0.07 at 10 t0.  The record's settled_speed says how well it went.
+SETTLE_TIME = 20.0
+
+
+def relaxation_scenes(scene: Scene) -> tuple[Scene, Scene]:
+    """The two event-driven runs that relax `scene`'s bed (bed.relax): the
+    scene's flow for bed.relax t0, then SETTLE_TIME t0 with u* = 0.  The same
+    physics and bed, at edmd's default settings and with a fixed run table,
+    so that every run of the same physics and bed, on either engine and at
+    any engine setting, starts from the same relaxed grains."""
     data = scene.to_dict()
     data["bed"]["relax"] = 0.0
     data["edmd"], data["liggghts"] = {}, {}
-    t = float(scene.bed.relax)
-    data["run"] = {"duration": t, "output_interval": min(0.25, t), "snapshot_interval": t,
-                   "seed": scene.run.seed, "wall_time_limit": scene.run.wall_time_limit}
-    return scene_from_dict(data)
+
+    def run(t: float) -> dict:
+        return {"duration": t, "output_interval": min(0.25, t), "snapshot_interval": t,
+                "seed": scene.run.seed, "wall_time_limit": scene.run.wall_time_limit}
+
+    flow = scene_from_dict({**data, "run": run(float(scene.bed.relax))})
+    settle = scene_from_dict({**data, "run": run(SETTLE_TIME),
+                              "fluid": {**data["fluid"], "u_star": 0.0}})
+    return flow, settle
 
 
 def _bed_digest(bed: Bed) -> str:
@@ -202,42 +217,61 @@ def _locked(path: Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def relax_bed(scene: Scene, bed: Bed, cache: Path, progress: bool = False) -> tuple[Bed, dict]:
-    """`bed` relaxed by the flow of `scene` for bed.relax t0 on the event-driven
-    engine (relaxation_scene), in the run folder cache/relax-<digest of that
-    scene and bed>, and a record of it for the run's summary.  The relaxed bed
-    is that run's grains at its end, at rest (pycoupling.results.final_bed);
-    a finished relaxation is reused, so the runs of a cross-code pair share
-    one.  A relaxation that failed is not retried (engine failures are
+def _run_once(scene: Scene, bed: Bed, folder: Path, progress: bool) -> bool:
+    """Run `scene` on edmd from `bed` in `folder` unless it is done there; False
+    if it was.  A run that failed is not retried (engine failures are
     deterministic): its EngineError is raised again, naming its folder; one
     stopped by the wall-clock limit is run again."""
-    relax = relaxation_scene(scene)
-    # the wall-clock limit is left out: it does not change the relaxed bed
-    ident = relax.identity_dict()
-    del ident["run"]["wall_time_limit"]
+    state = run_state(folder)
+    failed = (read_summary(folder) or {}) if state == "failed" else {}
+    if failed and failed.get("error_type") != WallClockError.__name__:
+        raise EngineError(f"it failed before: {failed.get('reason')}; remove the folder "
+                          "to try again", folder)
+    if state == "done":
+        return False
+    initial = write_bed(bed, folder.parent / f"{folder.name}.initial.csv")
+    try:
+        run_scene(scene, "edmd", folder, progress, bed_file=initial)
+    finally:
+        initial.unlink()
+    return True
+
+
+def _last_max_speed(folder: Path) -> float:
+    """The largest grain speed (sqrt(g d)) at a run's last snapshot."""
+    snap = read_snapshots(folder)[-1]
+    v2 = snap.vx ** 2 + snap.vy ** 2 + (0.0 if snap.vz is None else snap.vz ** 2)
+    return float(np.sqrt(v2.max()))
+
+
+def relax_bed(scene: Scene, bed: Bed, cache: Path, progress: bool = False) -> tuple[Bed, dict]:
+    """`bed` relaxed by the flow of `scene` for bed.relax t0 on the event-driven
+    engine and settled (relaxation_scenes), in the run folders flow/ and
+    settle/ of cache/relax-<digest of those scenes and the bed>, and a record
+    of it for the run's summary.  The relaxed bed is the settled grains, at
+    rest (pycoupling.results.final_bed); a finished relaxation is reused, so
+    the runs of a cross-code pair share one (_run_once: failures)."""
+    flow, settle = relaxation_scenes(scene)
+    ident = [s.identity_dict() for s in (flow, settle)]
+    for part in ident:  # the wall-clock limit does not change the relaxed bed
+        del part["run"]["wall_time_limit"]
     text = json.dumps(ident, sort_keys=True, separators=(",", ":")) + "\n" + _bed_digest(bed)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
-    folder = make_folder(cache, "bed cache") / f"relax-{digest}"
-    with _locked(cache / f"{folder.name}.lock"):
-        state = run_state(folder)
-        failed = (read_summary(folder) or {}) if state == "failed" else {}
-        if failed and failed.get("error_type") != WallClockError.__name__:
-            raise EngineError(f"it failed before: {failed.get('reason')}; remove the folder "
-                              "to try again", folder)
-        reused = state == "done"
-        if not reused:
-            initial = write_bed(bed, cache / f"{folder.name}.initial.csv")
-            try:
-                run_scene(relax, "edmd", folder, progress, bed_file=initial)
-            finally:
-                initial.unlink()
-        relaxed, t = final_bed(folder)
-    done = read_summary(folder) or {}
+    folder = make_folder(make_folder(cache, "bed cache") / f"relax-{digest}", "bed cache")
+    with _locked(folder / "lock"):
+        ran = _run_once(flow, bed, folder / "flow", progress)
+        flowed, t = final_bed(folder / "flow")
+        ran |= _run_once(settle, flowed, folder / "settle", progress)
+        relaxed, _ = final_bed(folder / "settle")
+    done = [read_summary(folder / f) or {} for f in ("flow", "settle")]
     y0 = bed_surface_height(bed.y, bed.diameter, bed.width, depth=bed.depth)
     y1 = bed_surface_height(relaxed.y, relaxed.diameter, relaxed.width, depth=relaxed.depth)
-    return relaxed, {"duration": t, "folder": str(folder), "reused": reused,
-                     "wall_time_s": done.get("wall_time_s"), "surface_before": y0,
-                     "surface_after": y1, "mean_flux": done.get("mean_flux")}
+    return relaxed, {"duration": t, "settle_time": SETTLE_TIME, "folder": str(folder),
+                     "reused": not ran, "wall_time_s": sum(d.get("wall_time_s") or 0.0
+                                                           for d in done),
+                     "surface_before": y0, "surface_after": y1,
+                     "mean_flux": done[0].get("mean_flux"),
+                     "settled_speed": _last_max_speed(folder / "settle")}
 
 
 def _segment(summary: dict, t_end: float) -> dict:

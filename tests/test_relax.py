@@ -10,7 +10,7 @@ from pycoupling.bed import bed_surface_height, build_bed, overlaps, read_bed, wr
 from pycoupling.edmd.engine import BED_LIFT
 from pycoupling.errors import EngineError, InelasticCollapseError
 from pycoupling.results import final_bed, read_summary, record_failure
-from pycoupling.runner import relaxation_scene, run_scene
+from pycoupling.runner import SETTLE_TIME, relaxation_scenes, run_scene
 from pycoupling.scene import SceneError, load_scene
 
 needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
@@ -28,18 +28,24 @@ def sha(path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def test_the_relaxed_bed_is_where_an_edmd_run_of_the_scene_leaves_the_grains(tmp_path):
-    """The run's bed.csv is, exactly, the grains at the end of a plain edmd run of
-    bed.relax t0 of the same scene from the deposition bed (pycoupling bed's rule),
-    whatever the run's own [edmd] settings; the fluid is anchored at that bed's
-    surface, which the flow has moved."""
+def test_the_relaxed_bed_is_where_edmd_runs_of_the_flow_and_the_settling_leave_it(tmp_path):
+    """The run's bed.csv is, exactly, the grains at the end of two plain edmd runs
+    from the deposition bed: bed.relax t0 of the scene's flow, then SETTLE_TIME t0
+    with u* = 0 (each from the last one's end, at rest: pycoupling bed's rule),
+    whatever the run's own [edmd] settings; the grains have settled, and the fluid
+    is anchored at that bed's surface, which the flow has moved."""
     s = scene(**{"edmd.dt_drag": 0.02})  # a run setting that the relaxation ignores
     summary = run_scene(s, "edmd", tmp_path / "run")
-    plain = tmp_path / "plain"
+    flow, settle = relaxation_scenes(s)
+    assert flow.fluid.u_star == 0.5 and settle.fluid.u_star == 0.0
     write_bed(build_bed(s), tmp_path / "deposited.csv")
-    run_scene(relaxation_scene(s), "edmd", plain, bed_file=tmp_path / "deposited.csv")
-    expected, t = final_bed(plain)
+    run_scene(flow, "edmd", tmp_path / "flow", bed_file=tmp_path / "deposited.csv")
+    flowed, t = final_bed(tmp_path / "flow")
     assert t == pytest.approx(2.0)
+    write_bed(flowed, tmp_path / "flowed.csv")
+    run_scene(settle, "edmd", tmp_path / "settle", bed_file=tmp_path / "flowed.csv")
+    expected, t = final_bed(tmp_path / "settle")
+    assert t == pytest.approx(SETTLE_TIME)
     bed = read_bed(tmp_path / "run" / "bed.csv")
     for a, b in ((bed.x, expected.x), (bed.y, expected.y), (bed.diameter, expected.diameter),
                  (bed.fixed, expected.fixed)):
@@ -47,12 +53,14 @@ def test_the_relaxed_bed_is_where_an_edmd_run_of_the_scene_leaves_the_grains(tmp
     deposited = read_bed(tmp_path / "deposited.csv")
     assert np.any(bed.y != deposited.y)  # the flow moved the grains
     # the fixed grains stay, but for the stretch that opens the deposited contacts
-    lifted = deposited.y.min() + (deposited.y - deposited.y.min()) * (1.0 + BED_LIFT)
+    # (each of the two runs stretches once)
+    lifted = deposited.y.min() + (deposited.y - deposited.y.min()) * (1.0 + BED_LIFT) ** 2
     np.testing.assert_array_equal(bed.x[bed.fixed], deposited.x[deposited.fixed])
     np.testing.assert_allclose(bed.y[bed.fixed], lifted[deposited.fixed], rtol=1e-14)
     assert not overlaps(bed, 1e-9)
     record = summary["bed_relax"]
     assert record["duration"] == pytest.approx(2.0) and record["reused"] is False
+    assert record["settled_speed"] == 0.0  # settled: every grain asleep, at rest exactly
     assert record["surface_after"] == bed_surface_height(bed.y, bed.diameter, bed.width)
     assert record["surface_after"] != record["surface_before"]
     assert summary["bed_surface_height"] == pytest.approx(record["surface_after"], abs=1e-12)
@@ -92,10 +100,11 @@ def test_a_failed_relaxation_fails_the_run_and_is_not_retried(tmp_path):
                   bed_cache=cache)
     failed = read_summary(tmp_path / "a")
     assert failed["status"] == "failed" and "relaxation" in failed["reason"]
-    (folder,) = cache.glob("relax-*/")
+    (relax,) = cache.glob("relax-*/")
+    folder = relax / "flow"
     assert read_summary(folder)["error_type"] == "WallClockError"
     ok = run_scene(scene(**long), "edmd", tmp_path / "b", bed_cache=cache)  # the clock: retried
-    assert ok["bed_relax"]["folder"] == str(folder) and ok["bed_relax"]["reused"] is False
+    assert ok["bed_relax"]["folder"] == str(relax) and ok["bed_relax"]["reused"] is False
     record_failure(folder, read_summary(folder), "collapse", InelasticCollapseError.__name__)
     with pytest.raises(EngineError, match="failed before: collapse") as err:
         run_scene(scene(**long), "edmd", tmp_path / "c", bed_cache=cache)
