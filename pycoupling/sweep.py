@@ -58,6 +58,7 @@ Replicas: every flux-law point is run on the sweep file's ``replicas`` beds
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -183,6 +184,25 @@ def execute_run(scene: Scene, engine: str, folder: str) -> dict:
             raise
         return {"folder": folder, "status": "failed", "reason": reason,
                 "wall_time_s": time.perf_counter() - start, "mean_flux": None}
+
+
+def execute_relaxation(scene: Scene, beds: str) -> dict:
+    """The dask task that relaxes a scene's bed (bed.relax) into the sweep's
+    beds/ folder before the runs that share it (pycoupling.runner.relax_bed);
+    never raises.  A failure is the runs' to record: each of them fails with
+    the relaxation's reason."""
+    from .bed import build_bed
+    from .runner import relax_bed
+
+    start = time.perf_counter()
+    try:
+        relax_bed(scene, build_bed(scene), make_folder(beds, "bed cache"))
+        return {"status": "ok", "reason": "", "wall_time_s": time.perf_counter() - start}
+    except BaseException as exc:  # noqa: BLE001 - the runs record it
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
+        return {"status": "failed", "reason": f"{type(exc).__name__}: {exc}",
+                "wall_time_s": time.perf_counter() - start}
 
 
 def _failure_base(scene: Scene, engine: str) -> dict:
@@ -345,6 +365,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
     session = _Session(scheduler, workers, slot)
     try:
         if todo:
+            _relax(session, todo, out / BEDS_DIR, progress)
             _execute(session, todo, runs_dir, result, progress, initial=len(runs) - len(todo))
         rounds = spec.continuation.max_rounds if spec.continuation is not None else 0
         for k in range(rounds):
@@ -375,6 +396,39 @@ class _Session:
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def _relax(session: _Session, todo: list[RunSpec], beds: Path, progress: bool) -> None:
+    """Relax every bed that the runs in `todo` need (bed.relax > 0), each once and
+    all side by side, before the runs: a run that found its bed being relaxed by
+    another would wait for it on a worker of its own."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    from .runner import relaxation_scenes
+
+    needed = {}
+    for r in todo:
+        if r.scene.bed.relax > 0:
+            flow = relaxation_scenes(r.scene)[0].identity_dict()
+            del flow["run"]["wall_time_limit"]
+            needed.setdefault(json.dumps(flow, sort_keys=True), r.scene)
+    if not needed:
+        return
+    client = session.get()
+    futures = [client.submit(execute_relaxation, scene, str(beds), key=f"relax-{k}",
+                             pure=False, resources={"cores": 1})
+               for k, scene in enumerate(needed.values())]
+    with tqdm(total=len(futures), unit="bed", desc="bed relaxations", disable=not progress,
+              file=sys.stderr) as bar:
+        for fut in as_completed(futures):
+            try:
+                outcome = fut.result()
+            except Exception as exc:  # the worker died: its runs will relax it again
+                outcome = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+            if outcome["status"] != "ok":
+                bar.write(f"bed relaxation failed: {outcome['reason'][:200]}")
+            bar.update(1)
 
 
 def _execute(session: _Session, todo: list[RunSpec], runs_dir: Path, result: SweepResult,

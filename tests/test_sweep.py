@@ -374,3 +374,21 @@ def test_an_infinite_error_bar_read_back_from_summaries_is_a_number(tmp_path):
     assert sat["Q_s_err"].dtype == float and np.isinf(sat["Q_s_err"]).all()
     pairs = cross_code(sat)
     assert len(pairs) == 1 and pairs["agree"].isna().all()  # an infinite error: undecided
+
+
+@needs_engines
+def test_a_sweep_relaxes_each_bed_once_before_its_runs(tmp_path):
+    """With bed.relax, a sweep relaxes every bed its runs need once, in OUT/beds/,
+    before the runs (which all find theirs done), and the pairs keep one bed."""
+    path = tmp_path / "relaxed.toml"
+    path.write_text(TINY.format(engines=json.dumps(["edmd", "liggghts"]), extra="")
+                    .replace("[set]\n", "[set]\nbed.relax = 2.0\n"))
+    out = tmp_path / "out"
+    result = subprocess.run(sweep_cmd(path, out), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert len(list((out / "beds").glob("relax-*/"))) == 2  # one per u*: the flow differs
+    summaries = [json.loads((f / "summary.json").read_text()) for f in (out / "runs").glob("*")]
+    assert len(summaries) == 4
+    assert all(s["bed_relax"]["reused"] for s in summaries)
+    pairs = pd.read_csv(out / "crosscode.csv")
+    assert len(pairs) == 2 and pairs["same_bed"].all()
