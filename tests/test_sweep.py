@@ -392,3 +392,4 @@ def test_a_sweep_relaxes_each_bed_once_before_its_runs(tmp_path):
     assert all(s["bed_relax"]["reused"] for s in summaries)
     pairs = pd.read_csv(out / "crosscode.csv")
     assert len(pairs) == 2 and pairs["same_bed"].all()
+    assert "Beds relaxed before the runs (`bed.relax`: 2 t0" in (out / "report.md").read_text()

@@ -38,7 +38,11 @@ from analysis.dimensionless import FLUIDS, assumptions_text, dimensionless_table
 from analysis.fits import FORM_TEXT, ORIGINAL_STUDY_ALPHA, compare_with_references, fit_points
 from analysis.replicas import combine_replicas, pool_bed_scatter, replica_points
 
-from ..results import read_params, read_timeseries, write_atomic
+from ..bed import bed_surface_height, read_bed
+from ..results import (BED_FILE, final_bed, read_params, read_summary, read_timeseries,
+                       run_state, write_atomic)
+from ..runner import SETTLE_TIME
+from ..sweep import BEDS_DIR
 from ..sweepplan import read_plan
 from .dimensions_report import dimension_section
 from .crosscode_report import crosscode_section
@@ -248,6 +252,33 @@ def _law_lines(laws: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
     return lines
 
 
+def _relaxation_lines(out: Path) -> list[str]:
+    """What the sweep's relaxed beds (bed.relax, OUT/beds/) took and did."""
+    folders = sorted(f for f in (out / BEDS_DIR).glob("relax-*") if f.is_dir())
+    done = [f for f in folders if run_state(f / "settle") == "done"]
+    if not folders:
+        return []
+    wall, times, moved = 0.0, set(), []
+    for f in done:
+        parts = [read_summary(f / p) or {} for p in ("flow", "settle")]
+        wall += sum(float(p.get("wall_time_s") or 0.0) for p in parts)
+        times.add(float(parts[0]["scene"]["run"]["duration"]))
+        start = read_bed(f / "flow" / BED_FILE)
+        end, _ = final_bed(f / "settle")
+        moved.append(bed_surface_height(end.y, end.diameter, end.width, depth=end.depth)
+                     - bed_surface_height(start.y, start.diameter, start.width,
+                                          depth=start.depth))
+    relax = ", ".join(f"{t:g}" for t in sorted(times))
+    text = (f"Beds relaxed before the runs (`bed.relax`: {relax} t0 of the scene's flow on "
+            f"edmd, then {SETTLE_TIME:g} t0 of settling; README, "
+            f"'Bed preparation'): {len(done)} of {len(folders)} in `beds/`, {wall:.0f} s of "
+            "run time, not counted above")
+    if moved:
+        text += (f"; their surface, where the fluid is anchored, moved by {min(moved):+.2f} to "
+                 f"{max(moved):+.2f} d (mean {np.mean(moved):+.2f} d)")
+    return [text + ".", ""]
+
+
 def write_report(out: str | Path) -> Path:
     """Write OUT/report.md and its tables and figures from OUT/plan.json and
     the run folders; returns the report's path."""
@@ -320,6 +351,7 @@ def write_report(out: str | Path) -> Path:
               f"{counts.get('failed', 0)} failed, {counts.get('missing', 0)} missing. "
               f"Wall time of the finished runs: {np.nansum(table['wall_time_s']):.0f} s "
               "(all their parts, summed over cores).", ""]
+    lines += _relaxation_lines(out)
     continued = sat[sat["segments"] > 1]
     if len(continued):
         lines += [f"{len(continued)} flux-law runs were continued from their saved state "
