@@ -5,10 +5,13 @@ box.dimensions, and refuse, before anything is written, a scene that would
 need more memory than the machine has or whose bed would take too long to
 deposit (ResourceError), or a given bed file that does not fit the scene
 (pycoupling.bed.check_bed: its dimensions too); make the folder and clear
-a previous run's results from it; build the initial bed (unless given) and write it as bed.csv; run
-the engine; write timeseries.csv, then summary.json last, with the
-provenance (pycoupling.provenance and the engine's version).  A
-summary with status 'ok' therefore means the run is complete.  The
+a previous run's results from it; build the initial bed (unless given); with
+bed.relax > 0, relax it on edmd (``relax_bed``: the scene's flow, then settling,
+once per scene and bed, in the bed cache; a failed relaxation fails the run);
+write the bed as bed.csv; run the engine; write timeseries.csv, then
+summary.json last, with the provenance (pycoupling.provenance and the
+engine's version).  A summary with status 'ok' therefore means the run is
+complete.  The
 event-driven engine runs the scene with ``edmd.match`` applied
 (pycoupling.matching: a match fitted for other settings is refused before
 anything is written); the summary's ``match`` records what it used (None
