@@ -136,3 +136,19 @@ def test_a_sweep_keeps_its_relaxed_beds_beside_its_runs(tmp_path):
     assert read_summary(tmp_path / "runs" / "b")["bed_relax"] == {
         **read_summary(tmp_path / "runs" / "a")["bed_relax"], "reused": True}
     assert read_summary(tmp_path / "runs" / "b")["bed_relax"]["folder"] == str(folder)
+
+
+def test_a_relaxed_run_continues_from_its_own_state_without_relaxing_again(tmp_path):
+    """--continue of a relaxed run goes on from its saved state: no new relaxation,
+    its bed.csv (the relaxed bed) unchanged."""
+    from pycoupling.runner import continue_run
+
+    run_scene(scene(), "edmd", tmp_path / "run")
+    bed = sha(tmp_path / "run" / "bed.csv")
+    (relax,) = (tmp_path / "run").glob("relax-*/")
+    stamp = (relax / "settle" / "summary.json").stat().st_mtime_ns
+    summary = continue_run(scene(), "edmd", tmp_path / "run")
+    assert summary["sim_time"] == pytest.approx(2.0)
+    assert sha(tmp_path / "run" / "bed.csv") == bed
+    assert list((tmp_path / "run").glob("relax-*/")) == [relax]
+    assert (relax / "settle" / "summary.json").stat().st_mtime_ns == stamp
