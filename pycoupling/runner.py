@@ -200,6 +200,16 @@ def relaxation_scenes(scene: Scene) -> tuple[Scene, Scene]:
     return flow, settle
 
 
+def relaxation_key(scene: Scene) -> str:
+    """What a relaxation of `scene`'s bed depends on but the bed itself: its two
+    runs (relaxation_scenes) but for the wall-clock limit, which does not
+    change the relaxed bed."""
+    ident = [s.identity_dict() for s in relaxation_scenes(scene)]
+    for part in ident:
+        del part["run"]["wall_time_limit"]
+    return json.dumps(ident, sort_keys=True, separators=(",", ":"))
+
+
 def _bed_digest(bed: Bed) -> str:
     digest = hashlib.sha256()
     for a in (bed.x, bed.y, bed.diameter, bed.fixed, bed.z):
@@ -255,10 +265,7 @@ def relax_bed(scene: Scene, bed: Bed, cache: Path, progress: bool = False) -> tu
     rest (pycoupling.results.final_bed); a finished relaxation is reused, so
     the runs of a cross-code pair share one (_run_once: failures)."""
     flow, settle = relaxation_scenes(scene)
-    ident = [s.identity_dict() for s in (flow, settle)]
-    for part in ident:  # the wall-clock limit does not change the relaxed bed
-        del part["run"]["wall_time_limit"]
-    text = json.dumps(ident, sort_keys=True, separators=(",", ":")) + "\n" + _bed_digest(bed)
+    text = relaxation_key(scene) + "\n" + _bed_digest(bed)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     folder = make_folder(make_folder(cache, "bed cache") / f"relax-{digest}", "bed cache")
     with _locked(folder / "lock"):

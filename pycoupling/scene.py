@@ -197,7 +197,7 @@ class Bed:
     bed as built.  Why: a deposition bed compacts under the flow, edmd's the
     most (no static friction), and its surface sinks under a fluid anchored at
     the initial surface; a relaxed bed separates that from the flux (README,
-    'Bed preparation').  pycoupling.runner.prepare_bed.
+    'Bed preparation').  pycoupling.runner.relax_bed.
     """
     n_grains: int = 1000
     method: str = "deposition"

@@ -58,7 +58,6 @@ Replicas: every flux-law point is run on the sweep file's ``replicas`` beds
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -405,14 +404,12 @@ def _relax(session: _Session, todo: list[RunSpec], beds: Path, progress: bool) -
     from distributed import as_completed
     from tqdm import tqdm
 
-    from .runner import relaxation_scenes
+    from .runner import relaxation_key
 
-    needed = {}
+    needed = {}  # a built bed follows from the scene: the key without it suffices
     for r in todo:
         if r.scene.bed.relax > 0:
-            flow = relaxation_scenes(r.scene)[0].identity_dict()
-            del flow["run"]["wall_time_limit"]
-            needed.setdefault(json.dumps(flow, sort_keys=True), r.scene)
+            needed.setdefault(relaxation_key(r.scene), r.scene)
     if not needed:
         return
     client = session.get()

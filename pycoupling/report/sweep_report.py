@@ -255,9 +255,9 @@ def _law_lines(laws: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
 def _relaxation_lines(out: Path) -> list[str]:
     """What the sweep's relaxed beds (bed.relax, OUT/beds/) took and did."""
     folders = sorted(f for f in (out / BEDS_DIR).glob("relax-*") if f.is_dir())
-    done = [f for f in folders if run_state(f / "settle") == "done"]
     if not folders:
         return []
+    done = [f for f in folders if run_state(f / "settle") == "done"]
     wall, times, moved = 0.0, set(), []
     for f in done:
         parts = [read_summary(f / p) or {} for p in ("flow", "settle")]
