@@ -393,3 +393,30 @@ def test_a_sweep_relaxes_each_bed_once_before_its_runs(tmp_path):
     pairs = pd.read_csv(out / "crosscode.csv")
     assert len(pairs) == 2 and pairs["same_bed"].all()
     assert "Beds relaxed before the runs (`bed.relax`: 2 t0" in (out / "report.md").read_text()
+
+
+def test_a_point_without_pairs_is_not_warned_of_different_beds(tmp_path):
+    """Where the runs that count lie on different beds (no pair), the cross-code
+    table cannot compare bed files: same_bed is unknown, and the text does not warn
+    that a pair started from different beds."""
+    import json as json_
+    from pycoupling.report.runs import saturation_table
+    from pycoupling.report.sweep_report import _cross_code_text, cross_code
+
+    rows = []
+    for engine, counted_bed in (("edmd", 1), ("liggghts", 2)):
+        for bed in (1, 2):
+            folder = tmp_path / "runs" / f"{engine}{bed}"
+            folder.mkdir(parents=True)
+            (folder / "summary.json").write_text(json_.dumps(
+                {"status": "ok", "analysis": {"Q_s": 0.5, "Q_s_err": 0.01, "t_sat": 0.0,
+                                              "saturated": bed == counted_bed,
+                                              "extra_time": 0.0}}))
+            rows.append({"folder": f"{engine}{bed}", "engine": engine, "profile": "log",
+                         "u_star": 0.4, "state": "done", "duration": 2.0,
+                         "pair_key": f"p{bed}", "point_key": engine, "bed_sha": f"b{bed}"})
+    sat = saturation_table(tmp_path, pd.DataFrame(rows))
+    pairs = cross_code(sat)
+    assert len(pairs) == 1 and pairs["counted"].all() and pairs["n_pairs"].iloc[0] == 0
+    assert pairs["same_bed"].iloc[0] is None
+    assert "Warning" not in _cross_code_text(pairs, None)

@@ -134,8 +134,10 @@ def cross_code(sat: pd.DataFrame) -> pd.DataFrame:
                      "n_liggghts": ml.n, "ratio": ratio, "ratio_err": ratio_err,
                      "difference": diff.mean, "difference_err": diff.error, "n_pairs": diff.n,
                      "agree": agree, "counted": counted,
-                     "same_bed": bool(len(pairs) and (pairs["bed_sha_e"] != "").all()
-                                      and (pairs["bed_sha_e"] == pairs["bed_sha_l"]).all()),
+                     # None without a pair: nothing to compare
+                     "same_bed": bool((pairs["bed_sha_e"] != "").all()
+                                      and (pairs["bed_sha_e"] == pairs["bed_sha_l"]).all())
+                     if len(pairs) else None,
                      "same_duration": bool(len(pairs) and (pairs["duration_e"]
                                                            == pairs["duration_l"]).all())})
     frame = pd.DataFrame(rows, columns=["profile", "u_star", "Q_edmd", "Q_edmd_err", "n_edmd",
@@ -167,7 +169,7 @@ def _cross_code_text(pairs: pd.DataFrame, scene: dict | None) -> str:
             text += "; undecided (a run without an error bar) at u* = " + \
                 ", ".join(f"{u:g}" for u in undecided)
         text += "."
-        if not p["same_bed"].all():
+        if (p["same_bed"] == False).any():  # noqa: E712 - None: no pair to compare
             text += " Warning: some pairs did not start from identical bed files."
         if not p["counted"].all():
             text += (" At u* = " + ", ".join(f"{u:g}" for u in p[~p["counted"]]["u_star"])
