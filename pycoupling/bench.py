@@ -82,11 +82,14 @@ def sphere_gas_collisions_per_second(n: int, collisions: int) -> dict:
 
 
 def default_sweep_scene(profile: str, u_star: float, engine: str, extra: dict | None = None):
-    """The default sweep's scene of one profile at u*, with its engine's settings."""
+    """The default sweep's scene of one profile at u*, with its engine's settings,
+    on the deposition bed (bed.relax = 0): the relaxation prepares a bed and is not
+    the engines' speed, and both engines of a side-by-side run start from one bed
+    file, which a relaxing run would relax again."""
     spec = load_sweep("default")
     prof = next(p for p in spec.profiles if p.label == profile)
     sets = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}),
-            **(extra or {}), "fluid.u_star": u_star}
+            **(extra or {}), "fluid.u_star": u_star, "bed.relax": 0.0}
     return load_scene(prof.scene, sets)
 
 

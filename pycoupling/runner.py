@@ -4,7 +4,8 @@ Order of ``run_scene``: check the engine name and that it runs the scene's
 box.dimensions, and refuse, before anything is written, a scene that would
 need more memory than the machine has or whose bed would take too long to
 deposit (ResourceError), or a given bed file that does not fit the scene
-(pycoupling.bed.check_bed: its dimensions too); make the folder and clear
+(pycoupling.bed.check_bed: its dimensions too), or one given with bed.relax > 0
+(a given bed is used as it is); make the folder and clear
 a previous run's results from it; build the initial bed (unless given); with
 bed.relax > 0, relax it on edmd (``relax_bed``: the scene's flow, then settling,
 once per scene and bed, in the bed cache; a failed relaxation fails the run);
@@ -119,6 +120,12 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
     match = match_record(scene) if engine == "edmd" else None  # refused here, if at all
     bed = None
     if bed_file is not None:
+        if scene.bed.relax > 0:
+            raise SceneError(f"bed.relax = {scene.bed.relax:g} with a bed file given "
+                             f"({bed_file}): a given bed is the run's bed as it is; set "
+                             "bed.relax = 0 to start from it (a relaxed run's bed.csv is "
+                             "relaxed already), or bed.method = 'file' with bed.file to "
+                             "relax it")
         bed = read_bed(bed_file)
         check_bed(bed, scene, bed_file)
     else:

@@ -152,3 +152,12 @@ def test_a_relaxed_run_continues_from_its_own_state_without_relaxing_again(tmp_p
     assert sha(tmp_path / "run" / "bed.csv") == bed
     assert list((tmp_path / "run").glob("relax-*/")) == [relax]
     assert (relax / "settle" / "summary.json").stat().st_mtime_ns == stamp
+
+
+def test_a_bed_file_given_to_a_relaxing_scene_is_refused_before_anything_runs(tmp_path):
+    """--bed gives the run's bed as it is: with bed.relax > 0 that is refused, naming
+    the key and the way out, before the run folder is made."""
+    write_bed(build_bed(scene()), tmp_path / "bed.csv")
+    with pytest.raises(SceneError, match=r"bed\.relax = 2 with a bed file given.*bed\.relax = 0"):
+        run_scene(scene(), "edmd", tmp_path / "run", bed_file=tmp_path / "bed.csv")
+    assert not (tmp_path / "run").exists()
