@@ -195,7 +195,7 @@ def execute_relaxation(scene: Scene, beds: str) -> dict:
 
     start = time.perf_counter()
     try:
-        relax_bed(scene, build_bed(scene), make_folder(beds, "bed cache"))
+        relax_bed(scene, build_bed(scene), Path(beds))
         return {"status": "ok", "reason": "", "wall_time_s": time.perf_counter() - start}
     except BaseException as exc:  # noqa: BLE001 - the runs record it
         if isinstance(exc, (KeyboardInterrupt, SystemExit)):

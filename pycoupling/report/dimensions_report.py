@@ -106,8 +106,8 @@ def dimension_section(out: Path, sat: pd.DataFrame) -> list[str]:
              "`dimensions.csv`.", "",
              "On a 3D deposition bed the event-driven grains compact the bed and lower its "
              "surface under the fixed fluid more than LIGGGHTS' do (hard grains have no static "
-             "friction), which lowers edmd's 3D flux against LIGGGHTS'; on a bed that edmd "
-             "relaxed first (`pycoupling bed`) the engines' 3D fluxes agree (the README's "
+             "friction), which lowers edmd's 3D flux against LIGGGHTS'; on beds that edmd "
+             "relaxed first (`bed.relax`) the engines' 3D fluxes agree (the README's "
              "'Why edmd's 3D flux is lower' has the measurement).", ""]
     lines.append(md_table(table, ["engine", "fluid_profile", "u_star", "Q_2d", "Q_2d_err",
                                   "y_s_2d", "Q_3d", "Q_3d_err", "y_s_3d", "ratio", "ratio_err",
