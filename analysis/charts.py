@@ -218,3 +218,44 @@ def cross_code_chart(pairs: pd.DataFrame, path: Path) -> Path:
     if not profiles:
         axes[0][0].text(0.5, 0.5, "no cross-code pairs", ha="center", va="center")
     return save_figure(fig, path)
+
+
+def cost_by_depth_chart(tables: dict, path: Path, title: str,
+                        soft_faster: np.ndarray | None = None) -> Path:
+    """Where an event-driven run's work goes over a bed (pycoupling.bench,
+    section 6).  tables: {number of grains: frame with band_lo, band_hi (height
+    above the bed surface, d), grains, awake_share, faster_share,
+    changes_per_grain_per_t0, share}, all with the same bands; soft_faster:
+    the soft-sphere run's faster share per band, on the largest bed.  One bar
+    per band and bed, four panels."""
+    fig, axes = plt.subplots(1, 4, figsize=(14, 4.2), sharey=True)
+    panels = (("awake_share", "grains awake (%)", 100.0),
+              ("faster_share", "grains faster than sleep_velocity (%)", 100.0),
+              ("changes_per_grain_per_t0", "changes of motion per grain per t0", 1.0),
+              ("share", "share of all changes of motion (%)", 100.0))
+    first = next(iter(tables.values()))
+    used = np.any([t["grains"].to_numpy() > 0 for t in tables.values()], axis=0)
+    labels = [f"{lo:g} to {hi:g}" for lo, hi, u in
+              zip(first["band_lo"], first["band_hi"], used) if u]
+    bars = [(f"edmd, {n} grains", t, f"C{j}")
+            for j, (n, t) in enumerate(sorted(tables.items()))]
+    k = len(bars) + (soft_faster is not None)
+    height = 0.8 / k
+    for j, (label, t, color) in enumerate(bars):
+        t = t[used].reset_index(drop=True)  # the same bands in every table
+        pos = np.arange(len(t)) + (j - (k - 1) / 2) * height
+        for ax, (col, xlabel, scale) in zip(axes, panels):
+            ax.barh(pos, t[col].fillna(0.0) * scale, height=height, color=color, label=label)
+            ax.set_xlabel(xlabel)
+    if soft_faster is not None:
+        pos = np.arange(int(used.sum())) + (k - 1 - (k - 1) / 2) * height
+        n_soft = max(tables)
+        axes[1].barh(pos, np.nan_to_num(np.asarray(soft_faster)[used]) * 100.0, height=height,
+                     color=ENGINE_STYLE["liggghts"]["color"], label=f"LIGGGHTS, {n_soft} grains")
+    axes[0].set_yticks(np.arange(len(labels)))
+    axes[0].set_yticklabels(labels)
+    axes[0].set_ylabel("height above the bed surface (d)")
+    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title)
+    return save_figure(fig, path)

@@ -18,6 +18,14 @@
    side by side as in 2.
 5. LIGGGHTS alone (pycoupling.liggghts.bench): particle-steps per second on
    1 and 2 ranks, and our own overhead.
+6. Where edmd's cost goes over a bed: on the default sweep's log bed at
+   u* = 0.45, with bed.n_grains and twice as many grains, per band of height
+   below the bed surface: the grains in it, the share of them awake, and their
+   changes of motion (collisions, drag kicks, falling asleep, waking) per grain
+   per t0, sampled every 0.25 t0; and the share of grains faster than
+   edmd.sleep_velocity there, on both engines (LIGGGHTS on the deeper bed,
+   snapshots every 0.5 t0); printed, in the JSON file, and drawn in
+   cost_by_depth.png beside it.
 Figures only: nothing here asserts a time.
 
     python -m pycoupling.bench [--quick] [--out bench/bench.json] [--no-liggghts]
@@ -34,13 +42,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.charts import cost_by_depth_chart
 from analysis.saturation import detect_saturation, time_to_relative_error
 
-from .bed import build_bed
+from .bed import bed_surface_height, build_bed
 from .edmd.engine import Simulation
 from .results import write_json
 from .runner import run_scene
 from .scene import load_scene
+from .snapshots import read_snapshots
 from .sweepfile import load_sweep
 
 #: the side-by-side points: (profile of the default sweep, u*)
@@ -149,6 +159,109 @@ def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
     return out
 
 
+#: bands of height above the bed surface (d) for section 6, from the bottom
+DEPTH_BANDS = (-math.inf, -12.0, -9.0, -6.0, -4.0, -2.0, 0.0, 2.0, math.inf)
+
+
+def depth_band(height: np.ndarray) -> np.ndarray:
+    """The DEPTH_BANDS index of each height above the bed surface."""
+    return np.digitize(height, DEPTH_BANDS) - 1
+
+
+def faster_by_depth(snapshots: list, y_surface: float, speed: float) -> np.ndarray:
+    """Per DEPTH_BANDS band, the share of the mobile grains of `snapshots`
+    faster than `speed` (NaN for an empty band): how much of the bed moves,
+    measured alike on both engines."""
+    nb = len(DEPTH_BANDS) - 1
+    grains, fast = np.zeros(nb), np.zeros(nb)
+    for snap in snapshots:
+        mobile = ~snap.fixed
+        v2 = snap.vx ** 2 + snap.vy ** 2 + (0.0 if snap.vz is None else snap.vz ** 2)
+        band = depth_band(snap.y[mobile] - y_surface)
+        grains += np.bincount(band, minlength=nb)
+        fast += np.bincount(band, weights=v2[mobile] > speed ** 2, minlength=nb)
+    return np.where(grains > 0, fast / np.maximum(grains, 1), np.nan)
+
+
+def cost_by_depth(scene, warm: float, duration: float, sample: float = 0.25) -> pd.DataFrame:
+    """edmd on `scene`'s bed (section 6): after `warm` t0, every `sample` t0 for
+    `duration` t0, each mobile grain's height above the bed surface (the
+    fluid's anchor), whether it is awake, whether it is faster than
+    edmd.sleep_velocity, and its changes of motion since the last sample (they
+    go to the band it is in now), tallied by DEPTH_BANDS.  Columns: band_lo,
+    band_hi, grains (mean count in the band), awake_share, faster_share,
+    changes_per_grain_per_t0, share (of all the changes), wall_s_per_t0 (the
+    window's)."""
+    sim = Simulation(scene, build_bed(scene))
+    sim.advance(warm)
+    nb = len(DEPTH_BANDS) - 1
+    grains, awake, changes = np.zeros(nb), np.zeros(nb), np.zeros(nb)
+    mobile = sim.mobile
+    last = sim.arr.count.copy()
+    steps = int(round(duration / sample))
+    snapshots = []
+    start = time.perf_counter()
+    for k in range(1, steps + 1):
+        sim.advance(warm + k * sample)
+        snap = sim.snapshot()
+        snapshots.append(snap)
+        count = sim.arr.count.copy()
+        new = (count - last)[mobile]
+        last = count
+        band = depth_band(snap.y[mobile] - sim.y_surface)
+        grains += np.bincount(band, minlength=nb)
+        awake += np.bincount(band, weights=~snap.asleep[mobile], minlength=nb)
+        changes += np.bincount(band, weights=new, minlength=nb)
+    wall = time.perf_counter() - start
+    seen = grains > 0
+    return pd.DataFrame({
+        "band_lo": DEPTH_BANDS[:-1], "band_hi": DEPTH_BANDS[1:], "grains": grains / steps,
+        "awake_share": np.where(seen, awake / np.maximum(grains, 1), np.nan),
+        "faster_share": faster_by_depth(snapshots, sim.y_surface, scene.edmd.sleep_velocity),
+        "changes_per_grain_per_t0": np.where(seen, changes / np.maximum(grains, 1) / sample,
+                                             np.nan),
+        "share": changes / max(changes.sum(), 1.0),
+        "wall_s_per_t0": wall / duration})
+
+
+def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> dict:
+    """Section 6: cost_by_depth at bed.n_grains and twice as many; LIGGGHTS on
+    the deeper bed for the share of grains faster than edmd.sleep_velocity;
+    figures and the chart."""
+    warm, duration = 10.0, (5.0 if quick else 20.0)
+    tables, out = {}, {}
+    for factor in (1, 2):
+        base = default_sweep_scene("log", 0.45, "edmd")
+        scene = base.replace(**{"bed.n_grains": base.bed.n_grains * factor})
+        t = cost_by_depth(scene, warm, duration)
+        n = scene.bed.n_grains
+        tables[n] = t
+        key = f"cost_by_depth_log_u0.45_N{n}"
+        out[f"{key}_wall_s_per_t0"] = float(t["wall_s_per_t0"].iloc[0])
+        out[f"{key}_bands"] = t.drop(columns="wall_s_per_t0").to_dict("records")
+        deep = t[t["band_hi"] <= -4.0]
+        print(f"  N = {n}: {1000 * out[f'{key}_wall_s_per_t0']:.1f} ms/t0; grains more than 4 d "
+              f"below the surface: {deep['grains'].sum():.0f}, awake "
+              f"{(deep['grains'] * deep['awake_share']).sum():.0f}, "
+              f"{deep['share'].sum():.0%} of the changes", flush=True)
+    soft = None
+    if liggghts:
+        base = default_sweep_scene("log", 0.45, "liggghts")
+        scene = base.replace(**{"bed.n_grains": base.bed.n_grains * 2, "run.duration": warm + duration,
+                                "run.snapshot_interval": 0.5})
+        with tempfile.TemporaryDirectory() as d:
+            run_scene(scene, "liggghts", Path(d))
+            snaps = read_snapshots(Path(d), t_min=warm + 0.25)
+        bed = build_bed(scene)
+        y_s = bed_surface_height(bed.y, bed.diameter, bed.width)
+        soft = faster_by_depth(snaps, y_s, scene.edmd.sleep_velocity)
+        out[f"cost_by_depth_log_u0.45_N{scene.bed.n_grains}_liggghts_faster_share"] = soft.tolist()
+    cost_by_depth_chart(tables, out_dir / "cost_by_depth.png",
+                        "the default sweep's log bed at u* = 0.45 (deposition beds)",
+                        soft_faster=soft)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="smaller runs (a few minutes)")
@@ -190,6 +303,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"LIGGGHTS {figures[f'{label}_liggghts_wall_s_to_5pc_error']:.3g} s", flush=True)
     print("edmd cost against bed depth:", flush=True)
     figures.update(depth_scaling(10.0 if args.quick else 20.0, (1,) if args.quick else (1, 2, 3)))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    print("where edmd's cost goes over a bed:", flush=True)
+    figures.update(where_the_cost_goes(out.parent, args.quick, not args.no_liggghts))
     if not args.no_liggghts:
         from .liggghts.bench import measure
         figures.update(measure(quick=args.quick))
@@ -197,8 +314,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"liggghts {tag}: {figures[f'liggghts_particle_steps_per_s_{tag}']:.3g} "
                   f"particle-steps/s, overhead {figures[f'liggghts_overhead_percent_{tag}']:.2g} %",
                   flush=True)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out, figures)
     print(f"written {out}")
     return 0
