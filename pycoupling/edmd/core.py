@@ -295,13 +295,12 @@ def cell_of(st, x, y, z):
     return cx, cy, cz
 
 
-@numba.njit(cache=True)
-def cell_time(st, i, now):
-    """Time from `now` until grain i leaves its cell, and the direction
-    (0: -x, 1: +x, 2: -y, 3: +y, 4: -z, 5: +z).  The bottom and top rows of a
-    bed's grid are open downwards and upwards."""
+@numba.njit(cache=True, inline="always")
+def cell_time(st, i, x, y, z, vx, vy, vz):
+    """Time until grain i, at (x, y, z) with velocity (vx, vy, vz) now, leaves
+    its cell, and the direction (0: -x, 1: +x, 2: -y, 3: +y, 4: -z, 5: +z).  The
+    bottom and top rows of a bed's grid are open downwards and upwards."""
     g = st.g
-    x, y, z, vx, vy, vz = pos_at(st, i, now)
     cx, cy = st.cx[i], st.cy[i]
     best = INF
     d = -1
@@ -344,13 +343,13 @@ def set_event(st, i, t, kind, partner, count):
     heap_update(st.ev_t, st.heap, st.hpos, i)
 
 
-@numba.njit(cache=True)
-def static_time(st, i, k, now, horizon):
-    """Contact time of mobile i with static k, searched up to `horizon`."""
+@numba.njit(cache=True, inline="always")
+def static_time_at(st, xi, yi, zi, vxi, vyi, vzi, ai, k, horizon):
+    """Contact time of a mobile grain (position, velocity now and radius ai)
+    with static k, searched up to `horizon`."""
     g = st.g
-    xi, yi, zi, vxi, vyi, vzi = pos_at(st, i, now)
     rx, ry, rz = separation(st, xi, yi, zi, st.x[k], st.y[k], st.z[k])
-    sigma = st.a[i] + st.a[k]
+    sigma = ai + st.a[k]
     if g > 0.0:
         h = last_time_above(yi, vyi, g, st.y[k] - sigma)
         if h < 0.0:
@@ -366,13 +365,21 @@ def static_time(st, i, k, now, horizon):
 
 
 @numba.njit(cache=True)
-def mobile_time(st, i, k, now):
+def static_time(st, i, k, now, horizon):
+    """Contact time of mobile i with static k, searched up to `horizon`."""
     xi, yi, zi, vxi, vyi, vzi = pos_at(st, i, now)
+    return static_time_at(st, xi, yi, zi, vxi, vyi, vzi, st.a[i], k, horizon)
+
+
+@numba.njit(cache=True, inline="always")
+def mobile_time_at(st, xi, yi, zi, vxi, vyi, vzi, ai, k, now):
+    """Contact time of a mobile grain (position, velocity now and radius ai)
+    with mobile k."""
     xk, yk, zk, vxk, vyk, vzk = pos_at(st, k, now)
     rx, ry, rz = separation(st, xi, yi, zi, xk, yk, zk)
     if is3d(st):
-        return free_pair_time_3d(rx, ry, rz, vxi - vxk, vyi - vyk, vzi - vzk, st.a[i] + st.a[k])
-    return free_pair_time(rx, ry, vxi - vxk, vyi - vyk, st.a[i] + st.a[k])
+        return free_pair_time_3d(rx, ry, rz, vxi - vxk, vyi - vyk, vzi - vzk, ai + st.a[k])
+    return free_pair_time(rx, ry, vxi - vxk, vyi - vyk, ai + st.a[k])
 
 
 @numba.njit(cache=True)
@@ -403,16 +410,18 @@ def predict(st, i, now):
     if is_static(st, i):
         set_event(st, i, INF, EV_NONE, -1, 0)
         return
-    best, d = cell_time(st, i, now)
+    # grain i's position and velocity now, worked out once for all that follows
+    xi, yi, zi, vxi, vyi, vzi = pos_at(st, i, now)
+    ai = st.a[i]
+    best, d = cell_time(st, i, xi, yi, zi, vxi, vyi, vzi)
     kind = EV_CELL
     partner = d
     if st.has_lid:
-        x, y, z, vx, vy, vz = pos_at(st, i, now)
-        level = st.lid - st.a[i]
-        if y < level:
-            t = rise_time(y, vy, st.g, level)
+        level = st.lid - ai
+        if yi < level:
+            t = rise_time(yi, vyi, st.g, level)
         else:
-            t = 0.0 if vy > 0.0 else INF
+            t = 0.0 if vyi > 0.0 else INF
         if t < best:
             best, kind, partner = t, EV_LID, -1
     # mobile neighbours first (a cheap quadratic each), then the static ones with
@@ -453,11 +462,12 @@ def predict(st, i, now):
                             if is_static(st, k):
                                 any_static = True
                                 if static_pass == 1:
-                                    t = static_time(st, i, k, now, best)
+                                    t = static_time_at(st, xi, yi, zi, vxi, vyi, vzi, ai,
+                                                       k, best)
                                     if t < best:
                                         best, kind, partner = t, EV_COLL, k
                             elif static_pass == 0:
-                                t = mobile_time(st, i, k, now)
+                                t = mobile_time_at(st, xi, yi, zi, vxi, vyi, vzi, ai, k, now)
                                 if t < best:
                                     best, kind, partner = t, EV_COLL, k
                         k = st.nxt[k]
