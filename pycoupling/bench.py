@@ -247,15 +247,16 @@ def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> di
     soft = None
     if liggghts:
         base = default_sweep_scene("log", 0.45, "liggghts")
-        scene = base.replace(**{"bed.n_grains": base.bed.n_grains * 2, "run.duration": warm + duration,
-                                "run.snapshot_interval": 0.5})
+        scene = base.replace(**{"bed.n_grains": base.bed.n_grains * 2,
+                                "run.duration": warm + duration, "run.snapshot_interval": 0.5})
         with tempfile.TemporaryDirectory() as d:
             run_scene(scene, "liggghts", Path(d))
             snaps = read_snapshots(Path(d), t_min=warm + 0.25)
         bed = build_bed(scene)
         y_s = bed_surface_height(bed.y, bed.diameter, bed.width)
         soft = faster_by_depth(snaps, y_s, scene.edmd.sleep_velocity)
-        out[f"cost_by_depth_log_u0.45_N{scene.bed.n_grains}_liggghts_faster_share"] = soft.tolist()
+        key = f"cost_by_depth_log_u0.45_N{scene.bed.n_grains}_liggghts_faster_share"
+        out[key] = soft.tolist()
     cost_by_depth_chart(tables, out_dir / "cost_by_depth.png",
                         "the default sweep's log bed at u* = 0.45 (deposition beds)",
                         soft_faster=soft)
