@@ -45,7 +45,7 @@ import pandas as pd
 from analysis.charts import cost_by_depth_chart
 from analysis.saturation import detect_saturation, time_to_relative_error
 
-from .bed import bed_surface_height, build_bed
+from .bed import bed_surface_height, build_bed, read_bed
 from .edmd.engine import Simulation
 from .results import write_json
 from .runner import run_scene
@@ -230,8 +230,8 @@ def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> di
     figures and the chart."""
     warm, duration = 10.0, (5.0 if quick else 20.0)
     tables, out = {}, {}
+    base = default_sweep_scene("log", 0.45, "edmd")
     for factor in (1, 2):
-        base = default_sweep_scene("log", 0.45, "edmd")
         scene = base.replace(**{"bed.n_grains": base.bed.n_grains * factor})
         t = cost_by_depth(scene, warm, duration)
         n = scene.bed.n_grains
@@ -252,7 +252,7 @@ def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> di
         with tempfile.TemporaryDirectory() as d:
             run_scene(scene, "liggghts", Path(d))
             snaps = read_snapshots(Path(d), t_min=warm + 0.25)
-        bed = build_bed(scene)
+            bed = read_bed(Path(d) / "bed.csv")  # the bed that run started from
         y_s = bed_surface_height(bed.y, bed.diameter, bed.width)
         soft = faster_by_depth(snaps, y_s, scene.edmd.sleep_velocity)
         key = f"cost_by_depth_log_u0.45_N{scene.bed.n_grains}_liggghts_faster_share"
