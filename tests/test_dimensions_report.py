@@ -91,3 +91,30 @@ def test_the_3d_sweep_plans_a_flux_law_in_3d_and_quasi_2d_beds_of_the_same_depth
     assert {(r.scene.width, r.scene.bed.n_grains) for r in two} == {(20.0, 150)}
     keys = pd.Series([r.pair_key for r in runs]).value_counts()
     assert (keys == 2).all()  # every point a cross-code pair, in each dimension
+
+
+def test_3d_runs_count_as_spheres_in_the_dimensionless_fluxes():
+    """A 3D run's grains are spheres whatever grains.mass_model says (Scene.mass_exponent),
+    so its Q* takes the sphere's mass pi/6 rho_p d^3; a 2D profile of disks keeps the
+    disk's pi/4 rho_p d^3 (a slab one d thick) beside it in the same sweep."""
+    from analysis.dimensionless import FLUIDS, flux_factor
+    from pycoupling.report.runs import _mass_model
+    from pycoupling.report.sweep_report import _point_table
+
+    assert _mass_model({"scene": {"box": {"dimensions": 3},
+                                  "grains": {"mass_model": "disk"}}}) == "sphere"
+    assert _mass_model({"scene": {"box": {"dimensions": 2},
+                                  "grains": {"mass_model": "disk"}}}) == "disk"
+    assert _mass_model({}) == ""
+    keys = {"fluid_profile": "log", "u_star": 0.5, "n_replicas": 2, "n_runs": 2,
+            "excluded": ""}
+    points = pd.DataFrame([{"engine": "edmd", "profile": p, "Q_s": 1.0, "Q_s_err": 0.1,
+                            **keys} for p in ("log2d", "log3d")])
+    sat = pd.DataFrame([{"engine": "edmd", "profile": p, "fluid_profile": "log",
+                         "u_star": 0.5, "state": "done", "saturated": True, "mass_model": m}
+                        for p, m in (("log2d", "disk"), ("log2d", "disk"),
+                                     ("log3d", "sphere"), ("log3d", "sphere"))])
+    table = _point_table(points, sat).set_index("profile")
+    air = FLUIDS[0]
+    assert table.loc["log2d", f"Qstar_{air.name}"] == pytest.approx(flux_factor(air, "disk"))
+    assert table.loc["log3d", f"Qstar_{air.name}"] == pytest.approx(flux_factor(air, "sphere"))

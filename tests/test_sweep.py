@@ -419,4 +419,4 @@ def test_a_point_without_pairs_is_not_warned_of_different_beds(tmp_path):
     pairs = cross_code(sat)
     assert len(pairs) == 1 and pairs["counted"].all() and pairs["n_pairs"].iloc[0] == 0
     assert pairs["same_bed"].iloc[0] is None
-    assert "Warning" not in _cross_code_text(pairs, None)
+    assert "Warning" not in _cross_code_text(pairs, None, {})

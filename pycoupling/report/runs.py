@@ -60,9 +60,18 @@ def collect(out: Path, plan: SweepPlan | None = None) -> pd.DataFrame:
                      "bed_sha": _sha(folder / BED_FILE), "duration": duration,
                      "planned_duration": float(r["duration"]),
                      "segments": len(summary.get("segments") or [1]) if state == "done" else 0,
-                     "mass_model": ((summary.get("scene") or {}).get("grains") or {})
-                     .get("mass_model", "")})
+                     "mass_model": _mass_model(summary)})
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def _mass_model(summary: dict) -> str:
+    """The grains' mass model a run used: 'sphere' in 3D whatever
+    grains.mass_model says (Scene.mass_exponent), else the scene's; '' without
+    a summary."""
+    scene = summary.get("scene") or {}
+    if (scene.get("box") or {}).get("dimensions") == 3:
+        return "sphere"
+    return (scene.get("grains") or {}).get("mass_model", "")
 
 
 SATURATION_COLUMNS = ("Q_s", "Q_s_err", "t_sat", "saturated", "extra_time", "reasons", "n_eff",

@@ -147,7 +147,8 @@ def cross_code(sat: pd.DataFrame) -> pd.DataFrame:
     return frame.sort_values(["profile", "u_star"]).reset_index(drop=True)
 
 
-def _cross_code_text(pairs: pd.DataFrame, scene: dict | None) -> str:
+def _cross_code_text(pairs: pd.DataFrame, scene: dict | None,
+                     mass_models: dict[str, str]) -> str:
     if not len(pairs):
         return ("No point has finished runs on both engines: nothing to compare yet.\n")
     lines = []
@@ -155,8 +156,8 @@ def _cross_code_text(pairs: pd.DataFrame, scene: dict | None) -> str:
         agree = p[p["agree"] == True]["u_star"].tolist()  # noqa: E712 - None is undecided
         differ = p[p["agree"] == False]  # noqa: E712
         undecided = p[p["agree"].isna()]["u_star"].tolist()
-        text = f"- **{profile}**: the engines agree within {AGREEMENT_Z:g} sigma at u* = " \
-               f"{', '.join(f'{u:g}' for u in agree) or 'none'}"
+        text = f"- **{profile}**: the engines agree within {AGREEMENT_Z:g} sigma " + \
+            (f"at u* = {', '.join(f'{u:g}' for u in agree)}" if agree else "at no u*")
         if len(differ):
             parts = []
             for _, r in differ.iterrows():
@@ -190,7 +191,8 @@ def _cross_code_text(pairs: pd.DataFrame, scene: dict | None) -> str:
         "largest differences near threshold, where transport depends on grains resting "
         "in and being dislodged from the bed.\n"
         f"- *Rotation*: both solve sphere dynamics only if grains.mass_model = 'sphere' "
-        f"(here '{grains.get('mass_model', '?')}'): m ~ d^3, I = 2/5 m a^2. With 'disk' the "
+        "or in 3D (here, as run: " + ", ".join(f"{p} '{m}'" for p, m in mass_models.items())
+        + "): m ~ d^3, I = 2/5 m a^2. With 'disk' the "
         "event-driven grains have other masses and inertia, and a ratio away from 1 is expected.\n"
         f"- *Friction*: the event-driven rule is Walton's (Coulomb friction mu = "
         f"{grains.get('friction', '?')}, tangential restitution up to beta0 = "
@@ -203,13 +205,31 @@ def _cross_code_text(pairs: pd.DataFrame, scene: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _mass_models(sat: pd.DataFrame) -> dict[str, str]:
+    """Each profile's grain mass model, for the dimensionless numbers: 'disk'
+    if any of its runs used disks, else 'sphere' (3D runs are spheres whatever
+    the scene says; runs.collect)."""
+    models = sat["mass_model"] if "mass_model" in sat else pd.Series("", index=sat.index)
+    return {profile: "disk" if (models[sat["profile"] == profile] == "disk").any() else "sphere"
+            for profile in sat["profile"].unique()}
+
+
+def _assumptions(mass_models: dict[str, str]) -> str:
+    """analysis.dimensionless.assumptions_text, by profile where they differ."""
+    kinds = sorted(set(mass_models.values())) or ["sphere"]
+    if len(kinds) == 1:
+        return assumptions_text(kinds[0])
+    return "; ".join(", ".join(p for p, m in mass_models.items() if m == kind) + ": "
+                     + assumptions_text(kind) for kind in kinds)
+
+
 def _point_table(points: pd.DataFrame, sat: pd.DataFrame) -> pd.DataFrame:
     """The points with their saturated replicas counted and the dimensionless
-    numbers (Theta, Q*) for sand in air and in water."""
-    mass_model = (sat["mass_model"].replace("", np.nan).dropna().iloc[0]
-                  if "mass_model" in sat and sat["mass_model"].replace("", np.nan).notna().any()
-                  else "sphere")
-    frame = dimensionless_table(points, mass_model=mass_model)
+    numbers (Theta, Q*) for sand in air and in water, each profile's with its
+    own grains' mass."""
+    models = _mass_models(sat)
+    frame = pd.concat([dimensionless_table(g, mass_model=models.get(profile, "sphere"))
+                       for profile, g in points.groupby("profile", sort=False)]).loc[points.index]
     n_sat = sat[sat["state"] == "done"].groupby(list(POINT_KEYS))["saturated"].sum()
     frame["n_saturated"] = [int(n_sat.get(tuple(r[k] for k in POINT_KEYS), 0))
                             for _, r in frame.iterrows()]
@@ -304,7 +324,7 @@ def write_report(out: str | Path) -> Path:
     write_atomic(out / "crosscode.csv", pairs.to_csv(index=False, float_format="%.6g"))
 
     figures = []
-    mass_model = "sphere" if not len(sat) or (sat["mass_model"] != "disk").all() else "disk"
+    mass_models = _mass_models(sat)
     for profile, g in points.groupby("profile"):
         fluid_profile = g["fluid_profile"].iloc[0]
         fits = {engine: fitted.get((engine, profile)) for engine in g["engine"].unique()}
@@ -312,7 +332,7 @@ def write_report(out: str | Path) -> Path:
                         flux_law_chart(g, fits, fig_dir / f"flux_{profile}.png",
                                        f"saturated flux, {profile}",
                                        forms=CHART_FORMS.get(fluid_profile, ("power",)),
-                                       mass_model=mass_model)))
+                                       mass_model=mass_models.get(profile, "sphere"))))
         examples = []
         done = sat[(sat["state"] == "done") & (sat["profile"] == profile)]
         for engine, ge in done.groupby("engine"):
@@ -406,7 +426,7 @@ def write_report(out: str | Path) -> Path:
               "the chart. `replicas`: those that count, of all run. The fit uses the "
               "relative bed scatter pooled over each law's well-measured points "
               "(`Q_s_err_fit` in `points.csv`). Shields numbers Theta and dimensionless "
-              "fluxes Q* for " + assumptions_text(mass_model) + ". Tables: `points.csv`, "
+              "fluxes Q* for " + _assumptions(mass_models) + ". Tables: `points.csv`, "
               "`dimensionless.csv`.", ""]
     if len(ptable):
         n_points = len(ptable)
@@ -453,7 +473,7 @@ def write_report(out: str | Path) -> Path:
                           ["profile", "u*", "Q edmd", "err", "n", "Q LIGGGHTS", "err", "n",
                            "ratio", "err", "difference", "err", "pairs", "agree",
                            "runs that count", "same bed"]))
-    lines.append(_cross_code_text(pairs, scene0))
+    lines.append(_cross_code_text(pairs, scene0, mass_models))
     lines += crosscode_section(out, table, plan, fig_dir)  # '## Why the engines differ'
     lines += study_sections(out, table, plan, fig_dir)  # accuracy; failures; finite size
     lines += grain_section(out, table, fig_dir)  # '## Grain statistics', runs with snapshots
