@@ -67,28 +67,26 @@ def test_dimension_section_reads_the_run_folders(tmp_path):
     assert dimension_section(tmp_path, flat) == []
 
 
-def test_the_3d_sweep_plans_a_flux_law_in_3d_and_quasi_2d_beds_of_the_same_depth(monkeypatch):
-    from pycoupling.edmd import engine as edmd_engine
+def test_the_3d_sweep_plans_a_flux_law_in_3d_and_quasi_2d_beds_of_the_same_depth():
     from pycoupling.sweep import plan
-    from pycoupling.sweepfile import SweepError, load_sweep, shipped_sweeps
+    from pycoupling.sweepfile import load_sweep, shipped_sweeps
 
     assert "3d" in shipped_sweeps()
     spec = load_sweep("3d")
-    if 3 not in getattr(edmd_engine, "DIMENSIONS", (2,)):
-        # until the event-driven engine runs 3D, the sweep is refused before it starts
-        with pytest.raises(SweepError, match="box.dimensions = 3 is not allowed with the edmd"):
-            plan(spec)
-        monkeypatch.setattr(edmd_engine, "DIMENSIONS", (2, 3), raising=False)
+    # a law needs two saturated beds a point: 3 beds, continued (3d.toml)
+    assert spec.replicas == 3 and spec.continuation.max_duration >= 240
     runs = plan(spec)
-    assert len(runs) == 20 and {r.engine for r in runs} == {"edmd", "liggghts"}
+    # 2 engines x 2 dimensions x 5 u* x 3 beds
+    assert len(runs) == 60 and {r.engine for r in runs} == {"edmd", "liggghts"}
+    assert {r.bed_seed for r in runs} == {1, 2, 3}
     three = [r for r in runs if r.scene.is_3d]
     two = [r for r in runs if not r.scene.is_3d]
-    assert len(three) == len(two) == 10
+    assert len(three) == len(two) == 30
     assert {r.u_star for r in three} == {r.u_star for r in two}
     for r in two:  # sphere dynamics in both
         assert r.scene.mass_exponent == 3 and r.scene.inertia_factor == 0.4
     assert {(r.scene.width, r.scene.depth) for r in three} == {(20.0, 10.0)}
-    assert {(r.scene.width, r.scene.bed.n_grains) for r in two} == {(20.0, 150)}
+    assert {(r.scene.width, r.scene.bed.n_grains) for r in two} == {(100.0, 750)}
     keys = pd.Series([r.pair_key for r in runs]).value_counts()
     assert (keys == 2).all()  # every point a cross-code pair, in each dimension
 
