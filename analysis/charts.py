@@ -220,6 +220,34 @@ def cross_code_chart(pairs: pd.DataFrame, path: Path) -> Path:
     return save_figure(fig, path)
 
 
+def dimensions_chart(table: pd.DataFrame, path: Path) -> Path:
+    """Q_s per d of span in quasi-2D (open symbols, dashed) and in 3D (filled,
+    solid) against u*, each engine in its colour, one panel per fluid profile.
+    table: engine, fluid_profile, u_star, Q_2d, Q_2d_err, Q_3d, Q_3d_err
+    (pycoupling.report.dimensions_report.compare_dimensions)."""
+    profiles = sorted(table["fluid_profile"].unique()) if len(table) else []
+    fig, axes = plt.subplots(1, max(1, len(profiles)), figsize=(5.5 * max(1, len(profiles)), 4),
+                             squeeze=False)
+    for ax, profile in zip(axes[0], profiles):
+        for engine, g in table[table["fluid_profile"] == profile].groupby("engine"):
+            style = ENGINE_STYLE.get(engine, dict(color="k", marker="o", label=engine))
+            g = g.sort_values("u_star")
+            ax.errorbar(g["u_star"], g["Q_3d"], yerr=g["Q_3d_err"], color=style["color"],
+                        marker=style["marker"], ls="-", capsize=3, label=f"{engine}, 3D")
+            ax.errorbar(g["u_star"], g["Q_2d"], yerr=g["Q_2d_err"], color=style["color"],
+                        marker=style["marker"], mfc="white", ls="--", capsize=3,
+                        label=f"{engine}, quasi-2D")
+        ax.set_xlabel("u* / sqrt(g d)")
+        ax.set_ylabel("Q_s per d of span / (m / t0 d)")
+        ax.set_title(f"2D against 3D, {profile} profile", fontsize=10)
+        ax.set_ylim(bottom=0.0)
+        ax.legend(fontsize=7, loc="upper left")
+    if not profiles:
+        axes[0][0].text(0.5, 0.5, "no point in both dimensions", ha="center", va="center")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
 def cost_by_depth_chart(tables: dict, path: Path, title: str,
                         soft_faster: np.ndarray | None = None) -> Path:
     """Where an event-driven run's work goes over a bed (pycoupling.bench,

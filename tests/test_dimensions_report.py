@@ -60,6 +60,9 @@ def test_dimension_section_reads_the_run_folders(tmp_path):
     assert "- liggghts, 3D: 60 s for 2 runs (30 s a run)" in text
     csv = pd.read_csv(tmp_path / "dimensions.csv")
     assert len(csv) == 2 and csv["y_s_3d"].iloc[1] == pytest.approx(7.93)
+    # the chart of both dimensions, linked from the section, is a PNG
+    assert "(figures/dimensions.png)" in text
+    assert (tmp_path / "figures" / "dimensions.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a sweep of one dimension has no such section
     flat = frame[frame["dimensions"] == 2].drop(columns=["dimensions", "y_s"])
     for f in flat["folder"]:  # params.json without box.dimensions: 2D

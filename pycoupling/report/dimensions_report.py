@@ -1,5 +1,6 @@
 """The report section '2D against 3D' of a sweep with both quasi-2D and 3D runs
-(the shipped sweep `3d`): table dimensions.csv and the text.
+(the shipped sweep `3d`): table dimensions.csv, the text and the chart
+figures/dimensions.png.
 
 Order of ``dimension_section``: read each finished run's dimensions and bed
 surface y_s from its folder (params.json's scene, summary.json); pair, for
@@ -20,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from analysis.charts import dimensions_chart
 
 from ..results import read_params, read_summary, write_atomic
 from .markdown import fmt, md_table
@@ -106,9 +109,10 @@ def dimension_section(out: Path, sat: pd.DataFrame) -> list[str]:
              "`dimensions.csv`.", "",
              "On a 3D deposition bed the event-driven grains compact the bed and lower its "
              "surface under the fixed fluid more than LIGGGHTS' do (hard grains have no static "
-             "friction), which lowers edmd's 3D flux against LIGGGHTS'; on beds that edmd "
-             "relaxed first (`bed.relax`) the engines' 3D fluxes agree (the README's "
-             "'Why edmd's 3D flux is lower' has the measurement).", ""]
+             "friction), which lowers edmd's 3D flux against LIGGGHTS'. On beds that edmd "
+             "relaxed first (`bed.relax`) the engines' 3D fluxes agreed over 40 t0; over "
+             "longer runs edmd's relaxed beds give way too, more slowly (the README's "
+             "'Why edmd's 3D flux is lower' and the sweep `3d` have the measurements).", ""]
     lines.append(md_table(table, ["engine", "fluid_profile", "u_star", "Q_2d", "Q_2d_err",
                                   "y_s_2d", "Q_3d", "Q_3d_err", "y_s_3d", "ratio", "ratio_err",
                                   "differ", "all_saturated"],
@@ -122,4 +126,9 @@ def dimension_section(out: Path, sat: pd.DataFrame) -> list[str]:
     lines.append("")
     if not len(table):
         lines += ["No point has finished runs in both dimensions yet.", ""]
+        return lines
+    figures = Path(out) / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    dimensions_chart(table, figures / "dimensions.png")
+    lines += ["![Q_s per d of span, quasi-2D and 3D](figures/dimensions.png)", ""]
     return lines
