@@ -230,7 +230,7 @@ def dimensions_chart(table: pd.DataFrame, path: Path) -> Path:
                              squeeze=False)
     for ax, profile in zip(axes[0], profiles):
         for engine, g in table[table["fluid_profile"] == profile].groupby("engine"):
-            style = ENGINE_STYLE.get(engine, dict(color="k", marker="o", label=engine))
+            style = ENGINE_STYLE.get(engine, dict(color="k", marker="o"))
             g = g.sort_values("u_star")
             ax.errorbar(g["u_star"], g["Q_3d"], yerr=g["Q_3d_err"], color=style["color"],
                         marker=style["marker"], ls="-", capsize=3, label=f"{engine}, 3D")
