@@ -4,6 +4,7 @@
 # make check-install  `pip install .` into a fresh environment outside the tree, then
 #                     both engines from a temporary folder
 # make lock           write constraints.txt anew (the versions `make setup` installs)
+# make docs           publish the default sweep's report and the bench's figure into docs/
 PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
@@ -12,7 +13,7 @@ OUT    ?= sweeps/$(notdir $(basename $(SWEEP)))
 # every pip call of setup, build environments included, keeps to these versions
 CONSTRAINTS = $(CURDIR)/constraints.txt
 
-.PHONY: setup liggghts test test-slow bench sweep check-install lock clean
+.PHONY: setup liggghts test test-slow bench sweep docs check-install lock clean
 
 setup: $(VENV)/.installed liggghts
 
@@ -46,6 +47,13 @@ bench: setup
 
 sweep: setup
 	$(PY) -m pycoupling sweep $(SWEEP) --out $(OUT)
+
+# The results pages of docs/ are written by the project: after `make sweep` (and
+# `make bench` for its figure).
+docs: setup
+	@test -f sweeps/default/plan.json || { echo "No sweeps/default: run 'make sweep' first"; exit 1; }
+	$(PY) -m pycoupling report sweeps/default --publish docs
+	@if [ -f bench/cost_by_depth.png ]; then cp bench/cost_by_depth.png docs/figures/bench/; fi
 
 check-install: liggghts
 	PYTHON=$(PYTHON) .ci/check-install

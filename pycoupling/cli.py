@@ -130,9 +130,13 @@ def _collide(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .report import write_report
+    from .report import publish_report, write_report
 
+    if args.publish is not None and not Path(args.publish).is_dir():
+        raise PathError(f"--publish {args.publish}: no such folder")
     print(write_report(Path(args.sweep_folder)))
+    if args.publish is not None:
+        print(publish_report(Path(args.sweep_folder), Path(args.publish)))
     return 0
 
 
@@ -204,6 +208,9 @@ def parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="write a sweep folder's report again from its "
                             "plan.json and run folders")
     report.add_argument("sweep_folder", help="the --out folder of a sweep")
+    report.add_argument("--publish", metavar="DOCS",
+                        help="also copy the report to DOCS/results/NAME.md and its figures to "
+                        "DOCS/figures/NAME/ (the project's docs: DOCS = docs)")
     report.set_defaults(func=_report)
     bench = sub.add_parser("bench", help="speed figures (what make bench runs)")
     bench.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")

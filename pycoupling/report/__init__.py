@@ -6,8 +6,10 @@ with the pure estimators and charts of ``analysis``; nothing below imports it.
 - runs: the planned runs with their states, and their saturation analysis;
 - study_report: the accuracy and stability sections;
 - grain_report: the grain statistics section;
-- markdown: numbers and tables as text.
+- markdown: numbers and tables as text;
+- publish: a report copied into the project's docs/ with its figures.
 """
+from .publish import publish_report
 from .sweep_report import write_report
 
-__all__ = ["write_report"]
+__all__ = ["publish_report", "write_report"]
