@@ -1,7 +1,7 @@
 """Speed figures for the 3D pieces, printed (nothing here asserts a time).
 
   - deposition: wall seconds to build 3D beds by sequential deposition
-    (pycoupling.deposit3d), polydisperse grains, for 20,000 grains in a
+    (pycoupling.bed.deposit3d), polydisperse grains, for 20,000 grains in a
     40 x 40 d box (about 11 layers) and 200,000 grains in 100 x 100 d;
   - kernels2d / kernels3d: nanoseconds per call of the 2D kernels of
     pycoupling.edmd.kernels and of their 3D forms fed the same planar input
@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from .bed import sample_diameters
-from .deposit3d import deposit_bed
+from .bed.deposit3d import deposit_bed
 from .edmd.kernels import collide, free_pair_time, static_pair_time
 from .edmd.kernels3d import collide3d, free_pair_time_3d, static_pair_time_3d
 from .scene import load_scene

@@ -9,8 +9,8 @@ import pytest
 from scipy.optimize import nnls
 
 from pycoupling.bed import sample_diameters
-from pycoupling.deposit3d import (DepositionError, bottom_layer, deposit_bed, deposit_spheres,
-                                  overlaps)
+from pycoupling.bed.deposit3d import (DepositionError, bottom_layer, deposit_bed, deposit_spheres,
+                                      overlaps)
 from pycoupling.scene import SceneError, load_scene
 
 # Positions come from a few dozen operations on O(1) numbers per arc (and a

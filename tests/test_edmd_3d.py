@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pycoupling.bed import Bed
-from pycoupling.deposit3d import deposit_bed
+from pycoupling.bed.deposit3d import deposit_bed
 from pycoupling.edmd import core as c
 from pycoupling.edmd.engine import Simulation, run
 from pycoupling.scene import load_scene

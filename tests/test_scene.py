@@ -142,11 +142,11 @@ def test_slow_deposition_is_refused_with_the_estimate():
 
 
 def test_deposition_in_chunks_is_the_same_bed_and_shows_progress(monkeypatch, capsys):
-    import pycoupling.bed as bed_module
+    import pycoupling.bed.deposit2d as deposit2d
 
     scene = load_scene("saltation-log", {"box.width": 20.0, "bed.n_grains": 500})
     whole = build_bed(scene)
-    monkeypatch.setattr(bed_module, "DEPOSITION_CHUNK", 7)
+    monkeypatch.setattr(deposit2d, "DEPOSITION_CHUNK", 7)
     chunked = build_bed(scene, progress=True)
     assert np.array_equal(whole.x, chunked.x) and np.array_equal(whole.y, chunked.y)
     assert "depositing the bed" in capsys.readouterr().err

@@ -55,7 +55,7 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .scene import SceneError
+from ..scene import SceneError
 
 MAX_STEPS = 10_000  # arcs and falls for one grain; a real descent takes a few dozen
 FELL_THROUGH, NO_REST, TOO_MANY_CONTACTS = 1, 2, 3
