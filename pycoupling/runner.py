@@ -3,7 +3,8 @@
 Order of ``run_scene``: check the engine name and that it runs the scene's
 box.dimensions, and refuse, before anything is written, a scene that would
 need more memory than the machine has or whose bed would take too long to
-deposit (ResourceError), or a given bed file that does not fit the scene
+deposit (ResourceError), or a bed file (given, or bed.file) with a value not
+allowed (pycoupling.bed.read_bed) or that does not fit the scene
 (pycoupling.bed.check_bed: its dimensions too), or one given with bed.relax > 0
 (a given bed is used as it is); make the folder and clear
 a previous run's results from it; build the initial bed (unless given); with
@@ -128,6 +129,8 @@ def run_scene(scene: Scene, engine: str, out: str | Path, progress: bool = False
                              "relax it")
         bed = read_bed(bed_file)
         check_bed(bed, scene, bed_file)
+    elif scene.bed.method == "file":
+        bed = build_bed(scene)  # read and checked, as a given bed, before anything is written
     else:
         check_deposition_time(scene)
     out = make_folder(out)

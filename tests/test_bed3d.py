@@ -109,7 +109,7 @@ def test_a_3d_bed_file_must_fit_the_span(tmp_path):
     with pytest.raises(SceneError, match="box.depth = 6 is not allowed with bed file 'b.csv'"):
         check_bed(big, scene3d(), "b.csv")
     out = Bed(bed.x, bed.y, bed.diameter, bed.fixed, bed.width, bed.z + 6.0, bed.depth)
-    with pytest.raises(SceneError, match=r"outside \[0, 6.0\) in z"):
+    with pytest.raises(SceneError, match=r"column z: 6.5 is not allowed: .* in \[0, 6.0\)"):
         check_bed(out, scene3d())
     (tmp_path / "bad.csv").write_text("# width=8.0\nx,y,z,diameter,fixed\n1,1,1,1,0\n")
     with pytest.raises(SceneError, match="no 'depth' in its first line"):

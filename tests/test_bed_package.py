@@ -1,23 +1,24 @@
 """The beds of pycoupling.bed are pinned bit for bit: the sha256 of the bed
 file that write_bed writes for a few shipped scenes.
 
-The digests were computed with the code before it became a package
-(pycoupling/bed.py and pycoupling/deposit3d.py at commit 5cb08a3, on this
-project's 2-core x86-64 machine with the .venv of `make setup`: numpy 2.4.6 and
-numba 0.68.1 from constraints.txt): a script built each bed below with pycoupling.bed.build_bed, wrote it with
-write_bed and printed hashlib.sha256 of the file's bytes.  Moving the code
-into the package left every digest unchanged.  A change of any of them means
-the beds changed: the saved beds of earlier sweeps and the seeds' beds would
-no longer be the same grains.
+How the digests were obtained: with the code before it became a package
+(pycoupling/bed.py and pycoupling/deposit3d.py at commit 5cb08a3), on this
+project's 2-core x86-64 machine with the .venv of `make setup` (numpy 2.4.6,
+numba 0.68.1, from constraints.txt), a script built each bed below with
+pycoupling.bed.build_bed, wrote it with write_bed and printed the
+hashlib.sha256 of the file's bytes.  Moving the code into the package left
+every digest unchanged.  A change of any of them means the beds changed: the
+beds of earlier runs and sweeps would no longer be those of their seeds.
 """
 from __future__ import annotations
 
 import hashlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from pycoupling.bed import build_bed, write_bed
+from pycoupling.bed import build_bed, check_bed, read_bed, write_bed
 from pycoupling.scene import Scene, load_scene
 
 DATA = Path(__file__).parent / "data"
@@ -44,7 +45,14 @@ def bed_digest(scene: Scene, path: Path) -> str:
 @pytest.mark.parametrize("name, overrides", list(BED_DIGESTS), ids=lambda v: str(v))
 def test_beds_are_the_same_bits(name, overrides, tmp_path):
     scene = load_scene(name, list(overrides))
-    assert bed_digest(scene, tmp_path / "bed.csv") == BED_DIGESTS[name, overrides]
+    path = tmp_path / "bed.csv"
+    assert bed_digest(scene, path) == BED_DIGESTS[name, overrides]
+    # what write_bed writes passes every check of a bed file, and reads back exactly
+    back, bed = read_bed(path), build_bed(scene)
+    check_bed(back, scene, path)
+    for a, b in ((back.x, bed.x), (back.y, bed.y), (back.z, bed.z),
+                 (back.diameter, bed.diameter), (back.fixed, bed.fixed)):
+        assert (a is None and b is None) or np.array_equal(a, b)
 
 
 def test_the_committed_default_bed_is_the_default_scenes_bed(tmp_path):
@@ -53,6 +61,8 @@ def test_the_committed_default_bed_is_the_default_scenes_bed(tmp_path):
     committed = hashlib.sha256((DATA / "default_bed.csv").read_bytes()).hexdigest()
     assert committed == BED_DIGESTS["saltation-log", ()]
     assert bed_digest(Scene(), tmp_path / "bed.csv") == committed
+    for name in ("default_bed.csv", "bed3d.csv"):  # the committed beds are allowed
+        read_bed(DATA / name)
 
 
 def test_the_package_holds_the_bed_code():

@@ -70,7 +70,7 @@ def test_overlapping_bed_file_is_rejected(tmp_path):
         build_bed(load_scene("saltation-log", ["box.width=10", "bed.method=file",
                                                f"bed.file='{path}'"]))
     neg = Bed(bed.x, bed.y, -bed.diameter, bed.fixed, bed.width)
-    with pytest.raises(SceneError, match="diameter = -"):
+    with pytest.raises(SceneError, match="^bed grain 0, column diameter: -"):
         check_bed(neg, scene)
 
 

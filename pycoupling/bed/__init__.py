@@ -13,8 +13,8 @@ The modules:
     deposit3d  the 3D bottom layer and sequential deposition of spheres
     gas        random placement without overlap (a gas), 2D and 3D
     cost       the deposition's estimated wall time, and its refusal
-    checks     overlapping grains; whether a bed fits a scene
-    files      bed files: write_bed, read_bed
+    checks     overlapping grains; whether a bed fits a scene (check_bed)
+    files      bed files: write_bed, read_bed (which checks every value)
     surface    the bed surface y_s and the solid-fraction profiles
 """
 from .build import build_bed
