@@ -476,7 +476,7 @@ def final_bed(folder: Path) -> tuple[Bed, float]:
     run's box (velocities and spins dropped: the grains start at rest), and
     that snapshot's time: to start both engines from a bed that one of them
     has relaxed (a 3D deposition bed compacts under the event-driven engine:
-    README, 'Why edmd's 3D flux is lower').  StateError for a folder that is
+    docs/results.md, '3D runs').  StateError for a folder that is
     not a finished run, has no snapshots, or whose grains overlap there (a
     soft-sphere run's contacts do: a bed must not)."""
     folder = Path(folder)

@@ -196,7 +196,7 @@ class Bed:
     engine, and the fluid is anchored at that bed's surface.  0 (default): the
     bed as built.  Why: a deposition bed compacts under the flow, edmd's the
     most (no static friction), and its surface sinks under a fluid anchored at
-    the initial surface; a relaxed bed separates that from the flux (README,
+    the initial surface; a relaxed bed separates that from the flux (docs/results.md,
     'Bed preparation').  pycoupling.runner.relax_bed.
     """
     n_grains: int = 1000
@@ -295,7 +295,7 @@ class Edmd:
     default 0.005 sqrt(g d), with sleeping on, gave the flux of the run without
     sleeping and without the floor within its replicas' scatter (paired log
     ratio +0.10 +- 0.08 over 12 bed pairs at log u* = 0.45, 0.6 and parabolic
-    2.5; README, 'Sleeping') at half the cost of the floor at 0.
+    2.5; docs/results.md, 'Sleeping and the elastic floor') at half the cost of the floor at 0.
     dt_drag: interval of the drag's velocity updates.
     sleep: put grains at rest to sleep (pycoupling.edmd.core; off, only a grain
     wedged in a stalled chatter of elastic collisions sleeps): a grain held by

@@ -111,8 +111,8 @@ def dimension_section(out: Path, sat: pd.DataFrame) -> list[str]:
              "surface under the fixed fluid more than LIGGGHTS' do (hard grains have no static "
              "friction), which lowers edmd's 3D flux against LIGGGHTS'. On beds that edmd "
              "relaxed first (`bed.relax`) the engines' 3D fluxes agreed over 40 t0; over "
-             "longer runs edmd's relaxed beds give way too, more slowly (the README's "
-             "'Why edmd's 3D flux is lower' and the sweep `3d` have the measurements).", ""]
+             "longer runs edmd's relaxed beds give way too, more slowly (the project's "
+             "docs/results.md, '3D runs', has the measurements).", ""]
     lines.append(md_table(table, ["engine", "fluid_profile", "u_star", "Q_2d", "Q_2d_err",
                                   "y_s_2d", "Q_3d", "Q_3d_err", "y_s_3d", "ratio", "ratio_err",
                                   "differ", "all_saturated"],

@@ -292,8 +292,8 @@ def _relaxation_lines(out: Path) -> list[str]:
                                           depth=start.depth))
     relax = ", ".join(f"{t:g}" for t in sorted(times))
     text = (f"Beds relaxed before the runs (`bed.relax`: {relax} t0 of the scene's flow on "
-            f"edmd, then {SETTLE_TIME:g} t0 of settling; README, "
-            f"'Bed preparation'): {len(done)} of {len(folders)} in `beds/`, {wall:.0f} s of "
+            f"edmd, then {SETTLE_TIME:g} t0 of settling; the project's "
+            f"docs/results.md, 'Bed preparation'): {len(done)} of {len(folders)} in `beds/`, {wall:.0f} s of "
             "run time, not counted above")
     if moved:
         text += (f"; their surface, where the fluid is anchored, moved by {min(moved):+.2f} to "
