@@ -1,5 +1,9 @@
 """pycoupling: sediment transport by a fluid with an event-driven hard-disk
-engine and the LIGGGHTS soft-sphere engine, from the same scenes."""
+engine and the LIGGGHTS soft-sphere engine, from the same scenes.
+
+From Python: load_scene, run, continue_run, read_run (-> Run), run_sweep
+(-> Sweep), write_report, shipped_scenes, shipped_sweeps (pycoupling.api);
+from the shell: the command ``pycoupling`` (pycoupling.cli)."""
 import hashlib
 import os
 import sys
@@ -28,3 +32,24 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
     if "numba" in sys.modules:  # imported before us: its config has been read already
         sys.modules["numba"].config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+
+
+# The public interface (pycoupling.api, and the two error bases), imported when
+# first used: ``import pycoupling`` stays cheap (no numpy, numba or engines).
+_LAZY = {**dict.fromkeys(["load_scene", "run", "continue_run", "read_run", "Run", "run_sweep",
+                          "Sweep", "write_report", "shipped_scenes", "shipped_sweeps"], "api"),
+         "InputError": "errors", "EngineError": "errors"}
+__all__ = ["__version__", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib import import_module
+    value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,5 +1,5 @@
 """Command line: pycoupling run | bed | scenes | sweep | report | collide | bench (also
-``python -m pycoupling``).
+``python -m pycoupling``), a layer over the Python interface, pycoupling.api.
 
 Exit status: 0 when everything asked for finished; 1 when a run failed (for a
 sweep: a run whose failure is not a measured outcome of its study); 2 for bad
@@ -9,6 +9,7 @@ line on stderr.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shlex
 import sys
@@ -19,8 +20,7 @@ from .errors import EngineError, InputError, PathError
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .runner import continue_run, run_scene
-    from .scene import load_scene
+    from .api import continue_run, load_scene, run
 
     overrides = list(args.set or [])
     if args.np is not None:
@@ -32,21 +32,22 @@ def _run(args: argparse.Namespace) -> int:
         if given:
             raise InputError(f"--continue {args.continue_run} extends that run folder itself: "
                              f"{' and '.join(given)} cannot be given with it")
-        out = Path(args.continue_run)
-        summary = continue_run(scene, args.engine, out, progress=progress)
+        done = continue_run(scene, args.engine, args.continue_run, progress=progress)
     else:
-        if args.bed is not None and not Path(args.bed).is_file():
-            raise PathError(f"--bed {args.bed}: no such bed file")
-        out = Path(args.out) if args.out else \
-            Path("runs") / f"{scene.name}-{args.engine}-{scene.digest()}"
-        summary = run_scene(scene, args.engine, out, progress=progress, bed_file=args.bed)
+        done = run(scene, args.engine, args.out, bed=args.bed, progress=progress)
+    summary, out = done.summary, done.folder
     line = f"{args.engine} {scene.name}: {summary['status']} in {summary['wall_time_s']:.1f} s"
     if args.continue_run is not None:
         line += f", continued to t = {summary['sim_time']:.6g} t0"
-    if "mean_flux" in summary:
-        line += f", mean flux {summary['mean_flux']:.4g} +- {summary['mean_flux_err']:.2g}"
+    if "mean_flux" in summary:  # summary.json: null for NaN, "inf" for infinity
+        line += (f", mean flux {_number(summary['mean_flux']):.4g} "
+                 f"+- {_number(summary['mean_flux_err']):.2g}")
     print(line + f" -> {out}")
     return 0
+
+
+def _number(value) -> float:
+    return math.nan if value is None else float(value)
 
 
 def _bed(args: argparse.Namespace) -> int:
@@ -63,7 +64,7 @@ def _bed(args: argparse.Namespace) -> int:
 
 
 def _scenes(args: argparse.Namespace) -> int:
-    from .scene import shipped_scenes
+    from .api import shipped_scenes
 
     for name in shipped_scenes():
         print(name)
@@ -72,30 +73,19 @@ def _scenes(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     """Run the sweep, then write its report from plan.json and the run folders."""
-    from .report import write_report
-    from .sweep import run_sweep
-    from .sweepfile import load_sweep
+    from .api import run_sweep
 
-    spec = load_sweep(args.sweep_file)
-    out = Path(args.out) if args.out else Path("sweeps") / spec.name
-    command = shlex.join(["pycoupling", "sweep", args.sweep_file, "--out", str(out)]
-                         + (["--scheduler", args.scheduler] if args.scheduler else [])
-                         + (["--workers", str(args.workers)] if args.workers else [])
-                         + (["--retry-failed"] if args.retry_failed else []))
     progress = sys.stderr.isatty() or bool(os.environ.get("PYCOUPLING_PROGRESS"))
-    result = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
-                       retry_failed=args.retry_failed, progress=progress, command=command)
-    report = write_report(result.out)
-    failed = result.real_failures
-    outcomes = [n for n in result.failed + result.kept_failed if n in result.outcomes]
-    print(f"sweep {spec.name}: {len(result.runs)} runs, {len(result.skipped)} already done, "
-          f"{len(result.ran)} run now, {len(result.continued)} continued, {len(failed)} "
-          f"failed -> {report}"
-          + (f" ({len(outcomes)} runs of the accuracy and stability studies failed as "
-             "measured outcomes)" if outcomes else ""))
-    for name in failed:
+    done = run_sweep(args.sweep_file, args.out, scheduler=args.scheduler, workers=args.workers,
+                     retry_failed=args.retry_failed, progress=progress)
+    print(f"sweep {done.name}: {len(done.runs)} runs, {len(done.skipped)} already done, "
+          f"{len(done.ran)} run now, {len(done.continued)} continued, {len(done.failed)} "
+          f"failed -> {done.report}"
+          + (f" ({len(done.outcomes)} runs of the accuracy and stability studies failed as "
+             "measured outcomes)" if done.outcomes else ""))
+    for name in done.failed:
         print(f"  failed: {name}")
-    return 1 if failed else 0
+    return 1 if done.failed else 0
 
 
 def _floats(option: str, text: str) -> list[float]:
@@ -130,7 +120,7 @@ def _collide(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .report import write_report
+    from .api import write_report
 
     print(write_report(Path(args.sweep_folder)))
     return 0
