@@ -20,8 +20,14 @@ Layers, from the bottom:
   runner       one scene on one engine
   sweep        the sweep file, the studies, plan.json, the dask execution
   report       pycoupling.report: from plan.json and the run folders
-  tools        the command line, python -m pycoupling, the benchmarks, the
-               binary impacts of `pycoupling collide` (impacts)
+  tools        the Python interface (api), the command line over it, python -m
+               pycoupling, the benchmarks, the binary impacts of `pycoupling
+               collide` (impacts)
+
+The one reference up: the package's __init__ exports the names of
+pycoupling.api (and of errors) by name, imported when first used, which the
+ast reading does not see; test_the_package_exports_only_the_interface keeps
+it to those two modules.
 """
 from __future__ import annotations
 
@@ -44,7 +50,7 @@ LAYERS = [
     ("sweep", ("pycoupling.sweepfile", "pycoupling.studies", "pycoupling.crosscode",
                "pycoupling.sweepplan", "pycoupling.sweep")),
     ("report", ("pycoupling.report",)),
-    ("tools", ("pycoupling.cli", "pycoupling.__main__", "pycoupling.bench",
+    ("tools", ("pycoupling.api", "pycoupling.cli", "pycoupling.__main__", "pycoupling.bench",
                "pycoupling.liggghts.bench", "pycoupling.impacts", "pycoupling.bench3d")),
 ]
 PURE_ESTIMATORS = ("analysis.stats", "analysis.saturation", "analysis.exhaustion")
@@ -191,3 +197,14 @@ def test_the_checks_catch_a_violation(tmp_path, monkeypatch):
         layer_of("pycoupling.runner") > layer_of("pycoupling.liggghts.engine")
     names = dict((t, n) for t, n, _ in imports("pycoupling.report.sweep_report") if n)
     assert "write_atomic" in names["pycoupling.results"]
+
+
+def test_the_package_exports_only_the_interface():
+    """pycoupling.__init__ (base) names the public functions of pycoupling.api
+    (tools) and the error bases lazily: nothing else, and each name is there."""
+    import pycoupling
+
+    assert set(pycoupling._LAZY.values()) == {"api", "errors"}
+    assert layer_of("pycoupling.api") == layer_of("pycoupling.cli")
+    for name, module in pycoupling._LAZY.items():
+        assert getattr(pycoupling, name).__module__ == f"pycoupling.{module}"
