@@ -19,6 +19,7 @@ from pycoupling.cli import main
 from pycoupling.errors import InputError, PathError, StateError
 from pycoupling.scene import SceneError
 from pycoupling.sweepfile import SweepError
+from test_cli import TINY_SWEEP  # the command line tests' one-run sweep
 
 needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
                                     reason="the liggghts binary is not installed")
@@ -26,16 +27,6 @@ needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
 TINY = {"box.width": 10.0, "bed.n_grains": 40, "fluid.u_star": 0.5, "run.duration": 2.0,
         "run.output_interval": 0.25, "grains.mass_model": "sphere",
         "run.snapshot_interval": 1.0}
-TINY_SWEEP = """
-engines = ["edmd"]
-[set]
-"box.width" = 10.0
-"bed.n_grains" = 20
-"run.duration" = 0.5
-[profile.log]
-scene = "saltation-log"
-u_star = [0.3]
-"""
 
 
 def tree(folder) -> list[str]:
