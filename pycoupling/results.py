@@ -70,7 +70,7 @@ from analysis.stats import blocking_error
 
 from .bed import Bed, overlaps, read_bed
 from .errors import PathError, StateError
-from .scene import Scene
+from .scene import IDENTITY_DEFAULTS, Scene
 from .snapshots import (SNAPSHOT_DIR, Snapshot, append_series, drop_after, read_snapshot,
                         read_snapshots, read_times)
 
@@ -238,7 +238,40 @@ def second_half_mean(t: np.ndarray, values: np.ndarray) -> tuple[float, float]:
 
 def flux_summary(series: pd.DataFrame) -> dict:
     mean, err = second_half_mean(series["t"].to_numpy(), series["flux"].to_numpy())
-    return {"mean_flux": mean, "mean_flux_err": err}
+    return {"mean_flux": mean, "mean_flux_err": err, **feedback_summary(series)}
+
+
+#: the time series columns of a run with fluid feedback (pycoupling.edmd.engine)
+BED_STRESS_COLUMN = "bed_stress_ratio"
+BALANCE_PREFIX = "balance_"
+
+
+def feedback_summary(series: pd.DataFrame) -> dict:
+    """Of a run with fluid feedback (its series has the column bed_stress_ratio,
+    tau_f(bed)/tau): that ratio over the second half with its error bar, and
+    the momentum balance residual (tau_f + tau_g - tau)/tau at the heights of
+    the balance_<h>d columns, the same way; {} without feedback.  Rows
+    without a value (NaN: no fluid interval ended before them) are left out."""
+    if BED_STRESS_COLUMN not in series.columns:
+        return {}
+    t = series["t"].to_numpy(float)
+
+    def half(column: str) -> tuple[float, float]:
+        v = series[column].to_numpy(float)
+        ok = np.isfinite(v)
+        late = t >= 0.5 * t[-1] if len(t) else ok
+        if np.count_nonzero(ok & late) < 2:
+            return math.nan, math.inf
+        mean, err, _ = blocking_error(v[ok & late])
+        return mean, err
+
+    ratio, ratio_err = half(BED_STRESS_COLUMN)
+    columns = [c for c in series.columns if c.startswith(BALANCE_PREFIX) and c.endswith("d")]
+    heights = [float(c[len(BALANCE_PREFIX):-1]) for c in columns]
+    means = [half(c) for c in columns]
+    return {"fluid_bed_stress_ratio": ratio, "fluid_bed_stress_ratio_err": ratio_err,
+            "fluid_balance": {"heights": heights, "residual": [m for m, _ in means],
+                              "residual_err": [e for _, e in means]}}
 
 
 # -- the saved state and continuing a run --------------------------------------------
@@ -320,6 +353,9 @@ def continuation_base(folder: Path, scene: Scene, engine: str) -> ContinuationBa
                          "over the second half): run it longer instead")
     mine = _plain(scene.to_dict())
     theirs = json.loads(json.dumps(summary.get("scene") or {}))
+    for (table, key), default in IDENTITY_DEFAULTS.items():
+        # a run made before the key existed ran at its default
+        theirs.get(table, {}).setdefault(key, _plain(default))
     for data in (mine, theirs):
         data.get("run", {}).pop("duration", None)
         data.get("run", {}).pop("wall_time_limit", None)

@@ -81,8 +81,11 @@ def _engine(name: str):
 
 
 def check_dimensions(scene: Scene, engine: str) -> None:
-    """Refuse a scene whose box.dimensions the engine does not run: each engine
-    module lists the dimensions it runs in DIMENSIONS (2 only without it)."""
+    """Refuse a scene that the engine does not run: its box.dimensions (each
+    engine module lists the dimensions it runs in DIMENSIONS, 2 only without
+    it), and what the module's check_scene refuses (the LIGGGHTS deck's
+    limits, such as fluid feedback; edmd's fluid updates off its drag
+    updates), before anything is written."""
     if engine not in ENGINES:
         return  # _engine refuses it, naming the engines
     module = import_module(f".{engine}.engine", __package__)
@@ -91,6 +94,9 @@ def check_dimensions(scene: Scene, engine: str) -> None:
         raise SceneError(f"box.dimensions = {scene.dimensions} is not allowed with the {engine} "
                          f"engine: {' or '.join(map(str, dimensions))} (it does not run "
                          f"{scene.dimensions}D scenes)")
+    check_scene = getattr(module, "check_scene", None)
+    if check_scene is not None:
+        check_scene(scene)
 
 
 def _provenance(engine: str, out: Path) -> dict:

@@ -69,6 +69,14 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_multiple(value: float, step: float) -> bool:
+    """value = n step for a whole n >= 1, to 1e-9 relative."""
+    if not (_is_number(value) and _is_number(step)) or step <= 0 or not math.isfinite(value):
+        return False
+    n = round(value / step)
+    return n >= 1 and abs(value - n * step) <= 1e-9 * value
+
+
 @dataclass(frozen=True)
 class Grains:
     """Mobile grains: sizes, contact coefficients and mass model.
@@ -237,7 +245,19 @@ class Fluid:
     drag_law: 'linear' F = m (u_f - v_x)/tau or 'quadratic'
     F = m (u_f - v_x)|u_f - v_x| / tau (velocities in sqrt(g d)).
     bed_surface: 'fixed' (from the initial bed) or 'measured' (re-measured at
-    every output interval).
+    every output interval; with feedback at every fluid update).
+
+    feedback: 'none' (the imposed fluid) or 'momentum': the grains slow the
+    fluid, a 1D momentum balance tau_f(h) = tau(h) - tau_g(h) closed by the
+    mixing length (log) or the film's viscosity (parabolic)
+    (pycoupling.fluid_column; docs/model.md, 'Fluid feedback').  Its keys:
+    density_ratio s = rho_p/rho_f (> 1; 2.65: sediment in water);
+    dt_fluid: the profile is solved anew every dt_fluid t0, from the grains'
+    stress averaged over the last `window` t0 (a multiple of dt_fluid); both
+    provisional, not yet measured against Q_s; grid_spacing: the largest
+    spacing of the height grid (d); grid_top: its top (d; for the parabolic
+    profile at most delta).  With feedback the fluid follows the bed:
+    bed_surface must be 'measured'.
     """
     profile: str = "log"
     u_star: float = 0.2
@@ -247,6 +267,12 @@ class Fluid:
     drag_law: str = "linear"
     tau: float = 1.0
     bed_surface: str = "fixed"
+    feedback: str = "none"
+    density_ratio: float = 2.65
+    dt_fluid: float = 0.1
+    window: float = 2.0
+    grid_spacing: float = 0.05
+    grid_top: float = 40.0
 
     def validate(self) -> None:
         _choice("fluid.profile", self.profile, ("log", "parabolic", "none"))
@@ -257,6 +283,33 @@ class Fluid:
         _choice("fluid.drag_law", self.drag_law, ("linear", "quadratic"))
         _positive("fluid.tau", self.tau)
         _choice("fluid.bed_surface", self.bed_surface, ("fixed", "measured"))
+        _choice("fluid.feedback", self.feedback, ("none", "momentum"))
+        _check(_is_number(self.density_ratio) and 1.0 < self.density_ratio <= 1e6,
+               "fluid.density_ratio", self.density_ratio,
+               "a number in (1, 1e6] (rho_p/rho_f: grains heavier than the fluid)")
+        _check(_is_number(self.dt_fluid) and 0.0 < self.dt_fluid <= 1e3, "fluid.dt_fluid",
+               self.dt_fluid, "a number of t0 in (0, 1e3]")
+        _check(_is_number(self.window) and math.isfinite(self.window)
+               and self.window >= self.dt_fluid * (1 - 1e-9)
+               and _is_multiple(self.window, self.dt_fluid), "fluid.window", self.window,
+               f"a whole multiple of fluid.dt_fluid = {self.dt_fluid!r} t0, at least one")
+        _check(_is_number(self.grid_top) and 1.0 <= self.grid_top <= 1e4, "fluid.grid_top",
+               self.grid_top, "a height in [1, 1e4] d")
+        _check(_is_number(self.grid_spacing) and 1e-4 <= self.grid_spacing <= 1.0
+               and self.grid_top / self.grid_spacing <= 1e6, "fluid.grid_spacing",
+               self.grid_spacing, "a spacing in [1e-4, 1] d, at most 1e6 cells up to "
+               "fluid.grid_top")
+        if self.feedback != "none":
+            _check(self.profile != "none", "fluid.profile", self.profile,
+                   "'log' or 'parabolic' with fluid.feedback = "
+                   f"{self.feedback!r} (no fluid, no feedback)")
+            _check(self.bed_surface == "measured", "fluid.bed_surface", self.bed_surface,
+                   f"'measured' with fluid.feedback = {self.feedback!r} (the fluid with "
+                   "feedback follows the bed: y_s is re-measured at every fluid update)")
+            _check(self.profile != "parabolic" or self.drag_law == "linear", "fluid.drag_law",
+                   self.drag_law, "'linear' with fluid.feedback and fluid.profile = "
+                   "'parabolic' (the film's viscosity is the Stokes one of the drag time, "
+                   "mu = rho_p d^2 / (18 tau); a quadratic drag has none)")
 
     @property
     def profile_code(self) -> int:
@@ -399,7 +452,10 @@ class Liggghts:
 
 
 # Keys added after run folders existed, at the default that reproduces them.
-IDENTITY_DEFAULTS = {("bed", "relax"): 0.0}
+IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
+                     ("fluid", "density_ratio"): 2.65, ("fluid", "dt_fluid"): 0.1,
+                     ("fluid", "window"): 2.0, ("fluid", "grid_spacing"): 0.05,
+                     ("fluid", "grid_top"): 40.0}
 
 
 @dataclass(frozen=True)
@@ -433,6 +489,12 @@ class Scene:
         else:
             _check(not self.box.periodic_y, "box.periodic_y", self.box.periodic_y,
                    "false unless bed.method = 'random'")
+        if self.fluid.feedback != "none":
+            _check(self.bed.method != "random", "fluid.feedback", self.fluid.feedback,
+                   "'none' when bed.method = 'random' (a gas has no bed for the fluid to "
+                   "flow over)")
+            _check(self.box.gravity > 0, "fluid.feedback", self.fluid.feedback,
+                   "'none' when box.gravity = 0 (no bed forms without gravity)")
         self._validate_dimensions()
         # the event-driven cell list needs three cells of a diameter and a contact gap
         _check(self.width >= self.grains.largest_diameter * 4, "box.width", self.width,

@@ -57,6 +57,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from ..fluid import profile_value, relax_velocity
+from ..fluid_column import column_velocity, deposit, drag_at_rest
 from .kernels import INF, collide, escape_energy, fall_time, free_pair_time, rise_time, \
     static_pair_time
 from .kernels3d import collide3d, free_pair_time_3d, static_pair_time_3d
@@ -118,6 +119,10 @@ OTHER_ARRAYS = (
     "fl",                  # [y_s of the fluid profile (re-measured with
                            #  fluid.bed_surface = 'measured'), the bed surface as
                            #  it is now (re-measured at every output: wake_depth)]
+    "fb_tab",              # fluid feedback: the profile's table (2, K+1) of
+                           #  pycoupling.fluid_column.solve (a dummy without feedback)
+    "fb_cells", "fb_ext",  # the drag impulses binned by height since the last
+                           #  fluid update (fluid_column.deposit): (2, K) and extras
 )
 PARAMS = (
     "dims",                # (0.0, 0.0) in 2D, (0.0, 0.0, 0.0) in 3D: see is3d
@@ -131,6 +136,7 @@ PARAMS = (
     "ymin", "csx", "csy", "csz", "ncx", "ncy", "ncz",  # the cell grid (ncz = 1 in 2D)
     "periodic_y", "has_lid", "lid", "sleep", "logging",
     "profile", "drag_law", "u_star", "kappa", "h0", "delta", "tau",  # the fluid
+    "feedback", "fb_n", "fb_dh",  # fluid feedback on; the grid's cells and spacing
     "overlap_tol",
 )
 FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
@@ -477,9 +483,19 @@ def predict(st, i, now):
 
 # -- sleeping -------------------------------------------------------------------
 @numba.njit(cache=True, inline="always")
+def fluid_u(st, h):
+    """u_f at height h above the fluid's bed surface: the imposed profile, or
+    with feedback the fluid column's table (pycoupling.fluid_column)."""
+    if st.feedback:
+        return column_velocity(h, st.profile, st.u_star, st.kappa, st.h0, st.delta, st.fb_dh,
+                               st.fb_n, st.fb_tab)
+    return st.u_star * profile_value(h, st.profile, st.kappa, st.h0, st.delta)
+
+
+@numba.njit(cache=True, inline="always")
 def load_at(st, y):
     """Horizontal acceleration of the drag on a grain at rest at height y."""
-    u = st.u_star * profile_value(y - st.fl[0], st.profile, st.kappa, st.h0, st.delta)
+    u = fluid_u(st, y - st.fl[0])
     if st.drag_law == 0:
         return u / st.tau
     return u * abs(u) / st.tau
@@ -944,15 +960,22 @@ def run_until(st, t_stop, max_events):
 def drag_and_sleep(st, now, dt, apply_drag):
     """At time `now`: the drag's velocity update over the past interval dt
     for every awake grain, exact for the linear law at fixed height
-    (pycoupling.fluid.relax_velocity), then (edmd.sleep) the sleep test."""
+    (pycoupling.fluid.relax_velocity), then (edmd.sleep) the sleep test.
+    With feedback the impulses m dv_x go into the fluid column's sums
+    (fb_cells, fb_ext) at the grains' heights, and so does the drag at rest
+    over dt of every grain held static (asleep or fixed) above the bed."""
     changed = st.work
     nchanged = 0
     if apply_drag:
         for m in range(st.cnt[C_NAWAKE]):
             i = st.awake[m]
             x, y, z, vx, vy, vz = pos_at(st, i, now)
-            u = st.u_star * profile_value(y - st.fl[0], st.profile, st.kappa, st.h0, st.delta)
+            h = y - st.fl[0]
+            u = fluid_u(st, h)
             vnew = relax_velocity(vx, u, dt, st.tau, st.drag_law)
+            if st.feedback:
+                deposit(h, st.m[i] * (vnew - vx), st.fb_dh, st.fb_n, st.fb_cells, st.fb_ext,
+                        False)
             if vnew != vx:
                 advance(st, i, now)
                 st.vx[i] = vnew
@@ -961,6 +984,17 @@ def drag_and_sleep(st, now, dt, apply_drag):
                 nchanged += 1
         for m in range(nchanged):
             predict(st, changed[m], now)
+        if st.feedback:
+            for i in range(len(st.x)):
+                if st.fixed[i] == 0 and st.asleep[i] == AWAKE:
+                    continue
+                h = st.y[i] - st.fl[0]
+                if h <= 0.0:
+                    continue
+                u = fluid_u(st, h)
+                if u != 0.0:
+                    deposit(h, st.m[i] * drag_at_rest(u, st.tau, st.drag_law) * dt, st.fb_dh,
+                            st.fb_n, st.fb_cells, st.fb_ext, True)
     st.cnt[C_DRAG] += 1
     if st.sleep and st.g > 0.0:
         sleep_test(st, now)

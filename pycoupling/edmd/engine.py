@@ -27,7 +27,10 @@ from ..bed import Bed, bed_surface_height
 from ..errors import (EngineError, InelasticCollapseError, LostGrainsError, OverlapError,
                       RefusedError, StallError, StateError, WallClockError)
 from ..fluid import drag_law_code
-from ..scene import Scene
+from ..fluid_column import (BALANCE_HEIGHTS, EXT_ABOVE, EXT_BELOW, EXT_STATIC, EXT_TOTAL, N_EXT,
+                            balance, bed_stress_ratio, clamped_cells, column_for, grain_stress,
+                            imposed_table, profile_record, relations, solve)
+from ..scene import Scene, SceneError
 from ..snapshots import Snapshot, write_snapshot
 from . import core as c
 from .kernels import INF
@@ -42,6 +45,25 @@ BED_LIFT = 1e-3
 EVENT_CHUNK = 1 << 21  # events between two looks at the wall clock
 #: the dimensions this engine runs in (pycoupling.runner)
 DIMENSIONS = (2, 3)
+#: the State fields of the fluid feedback, and the Python-side arrays of its window
+FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
+FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
+#: time series columns of a run with feedback (Simulation.measure)
+BALANCE_COLUMNS = tuple(f"balance_{h:g}d" for h in BALANCE_HEIGHTS)
+
+
+def check_scene(scene: Scene) -> None:
+    """Scenes this engine cannot run, refused before anything is written
+    (pycoupling.runner.check_dimensions): with fluid feedback, fluid updates
+    that do not fall on drag updates."""
+    fl = scene.fluid
+    if fl.feedback != "none":
+        dt = scene.edmd.dt_drag
+        n = round(fl.dt_fluid / dt)
+        if n < 1 or abs(fl.dt_fluid - n * dt) > 1e-9 * fl.dt_fluid:
+            raise SceneError(f"fluid.dt_fluid = {fl.dt_fluid!r} is not allowed with the edmd "
+                             f"engine: a whole multiple of edmd.dt_drag = {dt!r} t0 (the fluid "
+                             "is updated after a drag update)")
 
 
 class Simulation:
@@ -139,6 +161,8 @@ class Simulation:
             sleep=bool(e.sleep), logging=log_events > 0, profile=fl.profile_code,
             drag_law=drag_law_code(fl), u_star=float(fl.u_star), kappa=float(fl.kappa),
             h0=float(fl.h0), delta=float(fl.delta), tau=float(fl.tau), overlap_tol=1e-8)
+        fb = self._feedback_setup(scene, bed.width)
+        params.update(fb.pop("params"))
         arrays = {name: np.zeros(n) for name in c.GRAIN_FLOATS}
         arrays.update({name: np.zeros(n, np.int64) for name in c.GRAIN_INTS})
         arrays.update(x=x, y=y, z=z, vx=vx, vy=vy, vz=vz, a=a, m=mass, inv_m=np.where(bed.fixed, 0.0, 1.0 / mass),
@@ -151,12 +175,34 @@ class Simulation:
                       head=np.full(ncx * ncy * ncz, -1, np.int64), nrm=np.zeros((32, 3)),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
                       log=np.zeros((max(log_events, 1), 4)),
-                      fl=np.array([float(y_surface), float(y_surface)]))
+                      fl=np.array([float(y_surface), float(y_surface)]), **fb)
         self._assemble(arrays, params, time=0.0, k_drag=1)
         heap_build(self.arr.ev_t, self.arr.heap, self.arr.hpos)
         c.start(self.st)
         if e.sleep and at_rest and scene.box.gravity > 0:
             c.initial_sleep(self.st)
+
+    @staticmethod
+    def _feedback_setup(scene: Scene, width: float) -> dict:
+        """The arrays and numbers of the fluid feedback (dummies without it):
+        the State's table and sums, and the window of the last fluid.window /
+        fluid.dt_fluid intervals' sums (fb_ring, fb_ring_ext), the table in use
+        before the last update (fb_prev), [intervals in the window, next slot]
+        (fb_info) and the balance summed since the last output (fb_out: one per
+        BALANCE_HEIGHTS, then the count)."""
+        if scene.fluid.feedback == "none":
+            return {"params": {"feedback": False, "fb_n": 0, "fb_dh": 1.0},
+                    "fb_tab": np.zeros((2, 1)), "fb_cells": np.zeros((2, 1)),
+                    "fb_ext": np.zeros(N_EXT)}
+        col = column_for(scene, width)
+        K = col.n_cells
+        n_w = int(round(scene.fluid.window / scene.fluid.dt_fluid))
+        return {"params": {"feedback": True, "fb_n": K, "fb_dh": col.dh},
+                "fb_tab": imposed_table(col), "fb_cells": np.zeros((2, K)),
+                "fb_ext": np.zeros(N_EXT), "fb_ring": np.zeros((n_w, 2, K)),
+                "fb_ring_ext": np.zeros((n_w, N_EXT)), "fb_prev": imposed_table(col),
+                "fb_info": np.zeros(2, np.int64),
+                "fb_out": np.zeros(len(BALANCE_HEIGHTS) + 1)}
 
     def _assemble(self, arrays: dict, params: dict, time: float, k_drag: int) -> None:
         # the numba structure and Python share these arrays
@@ -165,6 +211,12 @@ class Simulation:
         self.st = c.State(*[arrays[f] if f in arrays else params[f] for f in c.FIELDS])
         self.time = time
         self.k_drag = k_drag  # the next drag update is at k_drag * edmd.dt_drag
+        self.feedback = bool(params["feedback"])
+        if self.feedback:
+            fl = self.scene.fluid
+            self.column = column_for(self.scene, self.width)
+            self.fluid_steps = int(round(fl.dt_fluid / self.scene.edmd.dt_drag))
+            self.window_stress = self._window()
 
     # -- the state on disk --------------------------------------------------------
     def save(self, path: Path) -> None:
@@ -193,7 +245,11 @@ class Simulation:
                 mobile = data["mobile"].copy()
         except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
             raise StateError(f"{path}: not a readable edmd state ({type(exc).__name__}: {exc})")
-        missing = [f for f in c.FIELDS if f not in arrays and f not in meta.get("params", {})]
+        missing = [f for f in c.FIELDS if f not in arrays and f not in meta.get("params", {})
+                   and f not in FEEDBACK_ARRAYS + FEEDBACK_PARAMS]
+        if scene.fluid.feedback != "none":
+            missing += [f for f in FEEDBACK_ARRAYS + ("fb_ring", "fb_ring_ext", "fb_info")
+                        if f not in arrays]
         if missing:
             raise StateError(f"{path}: the edmd state lacks {', '.join(missing[:5])}")
         if meta.get("scene_digest") != scene.continuation_digest():
@@ -205,6 +261,11 @@ class Simulation:
         sim.width = meta["width"]
         sim.y_surface = meta["y_surface"]
         params = dict(meta["params"], dims=tuple(meta["params"]["dims"]))  # JSON made it a list
+        if "feedback" not in params and scene.fluid.feedback == "none":
+            # saved before the fluid feedback existed: its fields are the dummies
+            fb = cls._feedback_setup(scene, sim.width)
+            params.update(fb.pop("params"))
+            arrays.update(fb)
         sim._assemble(arrays, params, time=meta["time"], k_drag=meta["k_drag"])
         return sim
 
@@ -235,6 +296,87 @@ class Simulation:
 
     def drag_and_sleep(self, dt: float, apply_drag: bool) -> None:
         c.drag_and_sleep(self.st, self.time, dt, apply_drag)
+
+    # -- the fluid feedback ----------------------------------------------------------
+    @property
+    def fluid_interval(self) -> float:
+        """Delta t_f as the engine counts it: fluid_steps drag intervals."""
+        return self.fluid_steps * self.scene.edmd.dt_drag
+
+    def fluid_time(self, n: int) -> float:
+        """The time of the n-th fluid update: (n fluid_steps) dt_drag, the very
+        number of the drag update it follows (core.advance_to)."""
+        return (n * self.fluid_steps) * self.scene.edmd.dt_drag
+
+    def _window(self):
+        """tau_g over the intervals in the window (fluid_column.grain_stress)."""
+        a = self.arr
+        count = int(a.fb_info[0])
+        return grain_stress(self.column, a.fb_ring.sum(axis=0), a.fb_ring_ext.sum(axis=0),
+                            count * self.fluid_interval)
+
+    def fluid_update(self) -> None:
+        """At a fluid update (right after a drag update): the interval's sums
+        join the window (the oldest leaves), the balance of the interval
+        against the profile the grains felt in it is added for the next
+        output, the bed surface is re-measured and the profile is solved
+        anew from tau_g over the window, anchored there."""
+        a, col = self.arr, self.column
+        n_w = a.fb_ring.shape[0]
+        slot = int(a.fb_info[1])
+        a.fb_ring[slot] = a.fb_cells
+        a.fb_ring_ext[slot] = a.fb_ext
+        a.fb_cells[:] = 0.0
+        a.fb_ext[:] = 0.0
+        a.fb_info[0] = min(int(a.fb_info[0]) + 1, n_w)
+        a.fb_info[1] = (slot + 1) % n_w
+        interval = grain_stress(col, a.fb_ring[slot], a.fb_ring_ext[slot], self.fluid_interval)
+        a.fb_out[:-1] += balance(col, a.fb_tab, interval)
+        a.fb_out[-1] += 1
+        self.window_stress = self._window()
+        self.remeasure_bed_surface(True)
+        a.fb_prev[:] = a.fb_tab
+        a.fb_tab[:] = solve(col, self.window_stress)
+
+    def feedback_columns(self) -> dict:
+        """The time series columns of the feedback at an output: tau_f(0)/tau of
+        the window the profile was solved from, and the momentum balance
+        (tau_f + tau_g - tau)/tau at BALANCE_HEIGHTS averaged over the fluid
+        intervals since the last output (tau_f of the profile the grains felt,
+        tau_g what they took; NaN when no interval ended since)."""
+        a = self.arr
+        n = a.fb_out[-1]
+        row = {"bed_stress_ratio": bed_stress_ratio(self.column, self.window_stress)}
+        for k, name in enumerate(BALANCE_COLUMNS):
+            row[name] = float(a.fb_out[k] / n) if n > 0 else math.nan
+        a.fb_out[:] = 0.0
+        return row
+
+    def feedback_summary(self) -> dict:
+        """The fluid at the end of the run: its relations (fluid_column.relations),
+        settings, the profile (h, u, tau_g, tau_f, tau, u_imposed at the nodes) and
+        the window it was solved from: the balance by construction (that
+        profile against that window: round-off but where tau_f < 0) and lagged
+        (the profile before the last update against it), the cells where
+        tau_f < 0, and the shares of the drag impulse that grains at rest,
+        above the grid's top and inside the bed took."""
+        a, col, fl = self.arr, self.column, self.scene.fluid
+        w = self.window_stress
+        ext = a.fb_ring_ext.sum(axis=0)
+        above_bed = ext[EXT_TOTAL] - ext[EXT_BELOW]
+        share = (lambda x: float(x / above_bed)) if above_bed != 0 else (lambda x: math.nan)
+        return {"feedback": fl.feedback, "dt_fluid": self.fluid_interval, "window": fl.window,
+                "window_intervals": int(a.fb_info[0]), "bed_surface": float(a.fl[0]),
+                **relations(self.scene),
+                "bed_stress_ratio_end": bed_stress_ratio(col, w),
+                "balance_heights": list(BALANCE_HEIGHTS),
+                "balance_construction": balance(col, a.fb_tab, w),
+                "balance_lagged": balance(col, a.fb_prev, w),
+                "clamped_cells": clamped_cells(col, w),
+                "impulse_at_rest_share": share(ext[EXT_STATIC]),
+                "impulse_above_grid_share": share(ext[EXT_ABOVE]),
+                "impulse_in_bed_relative": share(ext[EXT_BELOW]),
+                "profile_end": profile_record(col, a.fb_tab, w)}
 
     def _raise(self, status: int) -> None:
         i, j = int(self.arr.cnt[c.C_BAD_I]), int(self.arr.cnt[c.C_BAD_J])
@@ -295,7 +437,8 @@ class Simulation:
                 "static_collisions": int(st.cnt[c.C_STATIC]),
                 "asleep": int(np.count_nonzero(self.asleep)),
                 "virial": float(st.acc[0]),
-                "bed_surface": float(st.fl[0])}
+                "bed_surface": float(st.fl[0])} | (self.feedback_columns() if self.feedback
+                                                   else {})
 
     def check(self) -> None:
         """Overlaps beyond 1e-6 d and grains lost below the bottom are errors."""
@@ -377,6 +520,12 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
     t_start = sim.time
     events_start = sim.events
     duration = t_start + run_.duration
+    k_fluid = 0
+    if sim.feedback:  # the next fluid update: the first after t_start (a continued
+        # run may start between two)
+        k_fluid = max(0, int(math.floor(t_start / sim.fluid_interval)) - 1)
+        while sim.fluid_time(k_fluid) <= t_start:
+            k_fluid += 1
     # output and snapshot times are multiples of their intervals from t = 0
     k_out = int(math.floor(t_start / run_.output_interval + 0.5)) + 1
     snap_on = run_.snapshot_interval > 0
@@ -399,6 +548,8 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
         times = [duration, k_out * run_.output_interval]
         if snap_on:
             times.append(k_snap * run_.snapshot_interval)
+        if sim.feedback:
+            times.append(sim.fluid_time(k_fluid))
         t_next = min(times)
         try:
             # in chunks of events, so that the wall-clock limit holds even when the
@@ -407,6 +558,9 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
                 wall_clock_check(" (simulated time crawls)")
         except EngineError as exc:
             raise type(exc)(exc.reason, out) from None
+        if sim.feedback and t_next == sim.fluid_time(k_fluid):
+            sim.fluid_update()
+            k_fluid += 1
         if snap_on and t_next == k_snap * run_.snapshot_interval:
             write_snapshot(out / "snapshots", k_snap, sim.snapshot())
             k_snap += 1
@@ -417,8 +571,9 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
                 sim.check()
             except EngineError as exc:
                 raise type(exc)(exc.reason, out) from None
-            if not scene.is_gas and (math.isfinite(scene.edmd.wake_depth)
-                                     or scene.fluid.bed_surface == "measured"):
+            if not scene.is_gas and not sim.feedback and (
+                    math.isfinite(scene.edmd.wake_depth) or scene.fluid.bed_surface == "measured"):
+                # (with feedback the surface is re-measured at every fluid update)
                 sim.remeasure_bed_surface(scene.fluid.bed_surface == "measured")
             rows.append(sim.measure() | {"wall_s": time.perf_counter() - start})
             bar.update(sim.time - t_start - bar.n)
@@ -439,6 +594,8 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
              "engine_wall_time_s": wall, "bed_surface_height": sim.y_surface}
     if scene.is_gas:
         extra.update(_gas_summary(scene, sim, frame))
+    if sim.feedback:
+        extra["fluid_feedback"] = sim.feedback_summary()
     return frame, extra
 
 

@@ -111,6 +111,10 @@ def check_scene(scene: Scene) -> None:
     if scene.box.lid is not None:
         raise SceneError(f"box.lid = {scene.box.lid!r} is not allowed with the liggghts engine: "
                          "none (the top is shrink-wrapped)")
+    if scene.fluid.feedback != "none":
+        raise SceneError(f"fluid.feedback = {scene.fluid.feedback!r} is not allowed with the "
+                         "liggghts engine: 'none' (the fluid feedback is not built for LIGGGHTS "
+                         "yet; run it with --engine edmd)")
     if scene.fluid.bed_surface != "fixed":
         raise SceneError(f"fluid.bed_surface = {scene.fluid.bed_surface!r} is not allowed with the "
                          "liggghts engine: 'fixed' (re-measuring y_s needs a solid-fraction "

@@ -46,11 +46,12 @@ from ..fluid import fluid_velocity
 from ..scene import Scene
 from ..snapshots import SNAPSHOT_DIR, Snapshot, write_snapshot
 from .deck import (DECK_FILE, DUMP_DIR, FINAL_RESTART_FILE, MAX_TIMESTEP_RATIO, RESUME_FILE,
-                   SERIES_FILE, Deck, build_deck, shortest_contact_s)
+                   SERIES_FILE, Deck, build_deck, check_scene, shortest_contact_s)  # noqa: F401
 from .launch import LOG_FILE, SCREEN_FILE, Command, watch_run
 from .parse import parse_loop_time, parse_version, read_dump, read_series
 
-#: the scenes' box.dimensions this engine runs (pycoupling.runner.check_dimensions)
+#: the scenes' box.dimensions this engine runs (pycoupling.runner.check_dimensions,
+#: which also calls check_scene: what the deck cannot run, refused before anything runs)
 DIMENSIONS = (2, 3)
 #: a mobile grain faster than this many sqrt(g d), plus twice the fastest
 #: fluid, is taken as a numerical blow-up (kinetic-energy check of the watchdog)
