@@ -260,21 +260,34 @@ def solve(col: Column, stress: GrainStress) -> np.ndarray:
             c = np.zeros(K + 1)
         h = np.maximum(np.arange(K + 1) * col.dh, col.h0)
         L = np.log(h / col.h0) / col.kappa  # L(max(h_k, h0)), 0 at and below h0
-        off = np.zeros(K + 1)
-        for k in range(1, K + 1):
-            off[k] = off[k - 1] + (c[k] - c[k - 1]) * L[k]
-        tab[0], tab[1] = c, off
+        tab[0], tab[1] = c, _log_offsets(c, L)
         return tab
     B = g / col.mu
-    A = np.zeros(K + 1)
-    for k in range(1, K + 1):
-        hk = k * col.dh
-        A[k] = A[k - 1] + B[k - 1] * col.dh
-        u = col.u_star * profile_value(hk, PROFILE_PARABOLIC, col.kappa, col.h0, col.delta) - A[k]
-        if u < 0.0:  # the film would flow backwards: held at rest, the next cell from 0
-            A[k] += u
-    tab[0], tab[1] = B, A
+    tab[0], tab[1] = B, _film_offsets(B, col.u_star, col.delta, col.dh)
     return tab
+
+
+@numba.njit(cache=True)
+def _log_offsets(c, L):
+    """o_k = sum_{j<k} (c_j+1 - c_j) L_j+1 (the log closure's sum by parts)."""
+    off = np.zeros(len(c))
+    for k in range(1, len(c)):
+        off[k] = off[k - 1] + (c[k] - c[k - 1]) * L[k]
+    return off
+
+
+@numba.njit(cache=True)
+def _film_offsets(B, u_star, delta, dh):
+    """A_k = sum_{j<k} B_j dh, raised where u would turn negative at a node: the
+    film is held at rest there and the next cell starts from 0."""
+    A = np.zeros(len(B))
+    for k in range(1, len(B)):
+        hk = k * dh
+        A[k] = A[k - 1] + B[k - 1] * dh
+        u = u_star * profile_value(hk, PROFILE_PARABOLIC, 0.0, 0.0, delta) - A[k]
+        if u < 0.0:
+            A[k] += u
+    return A
 
 
 def imposed_table(col: Column) -> np.ndarray:

@@ -248,6 +248,24 @@ def test_a_feedback_run_continued_is_one_long_run_to_the_bit(tmp_path):
     assert sb["fluid_bed_stress_ratio"] == sa["fluid_bed_stress_ratio"]
 
 
+def test_the_shipped_feedback_scenes_are_the_2d_scenes_with_feedback():
+    """saltation-log-feedback and saltation-parabolic-feedback: the grains and
+    fluid of the 2D scenes with sphere masses on the default sweep's bed, at
+    u* = 0.6 and 2.5, feedback on at s = 2.65, the fluid following the bed;
+    the keys' defaults leave the hash of a scene without feedback as it was."""
+    for name, profile, u in (("saltation-log-feedback", "log", 0.6),
+                             ("saltation-parabolic-feedback", "parabolic", 2.5)):
+        s = load_scene(name)
+        base = load_scene(f"saltation-{profile}")
+        assert (s.fluid.profile, s.fluid.u_star, s.fluid.feedback) == (profile, u, "momentum")
+        assert s.fluid.density_ratio == 2.65 and s.fluid.bed_surface == "measured"
+        assert (s.width, s.bed.n_grains, s.grains.mass_model) == (40.0, 300, "sphere")
+        assert s.grains.__dict__ | {"mass_model": "disk"} == base.grains.__dict__
+        plain = base.replace(**{"fluid.feedback": "none", "fluid.density_ratio": 2.65})
+        assert plain.digest() == base.digest() and '"feedback"' not in plain.canonical_json()
+        assert s.digest() != base.replace(**{"fluid.bed_surface": "measured"}).digest()
+
+
 # -- bad input ----------------------------------------------------------------------
 BAD = [
     ({"fluid.density_ratio": 1}, ["fluid.density_ratio = 1.0", "(1, 1e6]"]),
