@@ -35,7 +35,7 @@ PACKAGES = ("pycoupling", "analysis")
 LAYERS = [
     ("analysis", ("analysis",)),
     ("base", ("pycoupling", "pycoupling.errors", "pycoupling.scene")),
-    ("physics", ("pycoupling.fluid", "pycoupling.bed", "pycoupling.snapshots",
+    ("physics", ("pycoupling.fluid", "pycoupling.fluid_column", "pycoupling.bed", "pycoupling.snapshots",
                  "pycoupling.provenance", "pycoupling.matching", "pycoupling.matches",
                  "pycoupling.deposit3d")),
     ("engines", ("pycoupling.edmd", "pycoupling.liggghts")),
