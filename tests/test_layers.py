@@ -41,8 +41,9 @@ PACKAGES = ("pycoupling", "analysis")
 LAYERS = [
     ("analysis", ("analysis",)),
     ("base", ("pycoupling", "pycoupling.errors", "pycoupling.scene")),
-    ("physics", ("pycoupling.fluid", "pycoupling.bed", "pycoupling.snapshots",
-                 "pycoupling.provenance", "pycoupling.matching", "pycoupling.matches")),
+    ("physics", ("pycoupling.fluid", "pycoupling.fluid_column", "pycoupling.bed",
+                 "pycoupling.snapshots", "pycoupling.provenance", "pycoupling.matching",
+                 "pycoupling.matches")),
     ("engines", ("pycoupling.edmd", "pycoupling.liggghts")),
     ("run folder", ("pycoupling.results",)),
     ("runner", ("pycoupling.runner",)),
