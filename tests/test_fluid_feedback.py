@@ -222,6 +222,12 @@ def test_the_grain_stress_is_the_momentum_the_drag_gave_the_grains():
     assert ext[EXT_STATIC] > 0  # grains at rest above the bed took drag
 
 
+
+def edmd_cli(sets, *args):
+    """`pycoupling run saltation-log --engine edmd` with the --set values `sets`."""
+    return main(["run", "saltation-log", "--engine", "edmd", "--quiet"]
+                + [a for s in sets for a in ("--set", s)] + list(args))
+
 def test_a_feedback_run_continued_is_one_long_run_to_the_bit(tmp_path):
     """The window's intervals, the profile and the sums since the last update
     are carried in the saved state: 1.05 + 0.95 t0 (continued off a fluid
@@ -231,10 +237,7 @@ def test_a_feedback_run_continued_is_one_long_run_to_the_bit(tmp_path):
             "run.output_interval=0.05"]
 
     def cli(*args):
-        argv = ["run", "saltation-log", "--engine", "edmd", "--quiet"]
-        for s in sets:
-            argv += ["--set", s]
-        return main(argv + list(args))
+        return edmd_cli(sets, *args)
 
     one, part = tmp_path / "one", tmp_path / "part"
     assert cli("--out", str(one), "--set", "run.duration=2") == 0
@@ -353,10 +356,7 @@ def test_a_run_folder_made_before_the_feedback_is_continued_as_one_long_run(tmp_
             "run.output_interval=0.25"]
 
     def cli(*args):
-        argv = ["run", "saltation-log", "--engine", "edmd", "--quiet"]
-        for s in sets:
-            argv += ["--set", s]
-        return main(argv + list(args))
+        return edmd_cli(sets, *args)
 
     assert cli("--continue", str(old), "--set", "run.duration=1") == 0
     assert cli("--out", str(tmp_path / "new"), "--bed", str(old / "bed.csv"),
