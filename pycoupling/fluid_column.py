@@ -405,3 +405,98 @@ def profile_record(col: Column, tab: np.ndarray, stress: GrainStress) -> dict:
     return {"h": h, "u": velocity(col, tab, h), "tau_g": stress.nodes,
             "tau_f": tau - stress.nodes, "tau": tau,
             "u_imposed": velocity(col, imposed_table(col), h)}
+
+
+# -- the window and the fluid updates (both engines) -----------------------------
+#: the time series columns of a run with feedback, beside bed_stress_ratio
+BALANCE_COLUMNS = tuple(f"balance_{h:g}d" for h in BALANCE_HEIGHTS)
+#: the arrays of an engine's fluid state (``window_arrays``); an engine keeps them
+#: as attributes of one object (edmd: its State's arrays) and saves them with its state
+WINDOW_ARRAYS = ("fb_tab", "fb_cells", "fb_ext", "fb_ring", "fb_ring_ext", "fb_prev",
+                 "fb_info", "fb_out")
+
+
+def window_arrays(col: Column, window: float, dt_fluid: float) -> dict:
+    """The fluid state at the start of a run: the table in use (fb_tab, the
+    imposed profile) and the one before the last update (fb_prev); the sums
+    of the interval running (fb_cells, fb_ext: ``deposit``); the window of
+    the last window/dt_fluid intervals' sums (fb_ring, fb_ring_ext); [intervals
+    in the window, next slot] (fb_info); the balance summed since the last
+    output (fb_out: one per BALANCE_HEIGHTS, then the count)."""
+    K = col.n_cells
+    n_w = int(round(window / dt_fluid))
+    return {"fb_tab": imposed_table(col), "fb_cells": np.zeros((2, K)),
+            "fb_ext": np.zeros(N_EXT), "fb_ring": np.zeros((n_w, 2, K)),
+            "fb_ring_ext": np.zeros((n_w, N_EXT)), "fb_prev": imposed_table(col),
+            "fb_info": np.zeros(2, np.int64), "fb_out": np.zeros(len(BALANCE_HEIGHTS) + 1)}
+
+
+def window_stress(col: Column, a, interval: float) -> GrainStress:
+    """tau_g over the intervals (each `interval` long) in the window of `a`."""
+    count = int(a.fb_info[0])
+    return grain_stress(col, a.fb_ring.sum(axis=0), a.fb_ring_ext.sum(axis=0),
+                        count * interval)
+
+
+def end_interval(col: Column, a, interval: float) -> GrainStress:
+    """A fluid update: the interval's sums join the window (the oldest leaves),
+    the balance of the interval against the profile the grains felt in it is
+    added for the next output, and the profile is solved anew from tau_g over
+    the window (fb_prev keeps the old one).  Returns the window's stress.  The
+    engine re-measures the bed surface, where the new profile is anchored."""
+    n_w = a.fb_ring.shape[0]
+    slot = int(a.fb_info[1])
+    a.fb_ring[slot] = a.fb_cells
+    a.fb_ring_ext[slot] = a.fb_ext
+    a.fb_cells[:] = 0.0
+    a.fb_ext[:] = 0.0
+    a.fb_info[0] = min(int(a.fb_info[0]) + 1, n_w)
+    a.fb_info[1] = (slot + 1) % n_w
+    this = grain_stress(col, a.fb_ring[slot], a.fb_ring_ext[slot], interval)
+    a.fb_out[:-1] += balance(col, a.fb_tab, this)
+    a.fb_out[-1] += 1
+    stress = window_stress(col, a, interval)
+    a.fb_prev[:] = a.fb_tab
+    a.fb_tab[:] = solve(col, stress)
+    return stress
+
+
+def output_columns(col: Column, a, stress: GrainStress) -> dict:
+    """The time series columns at an output: tau_f(0)/tau of the window the
+    profile was solved from (`stress`), and the momentum balance (tau_f +
+    tau_g - tau)/tau at BALANCE_HEIGHTS averaged over the fluid intervals
+    since the last output (tau_f of the profile the grains felt, tau_g what
+    they took; NaN when no interval ended since)."""
+    n = a.fb_out[-1]
+    row = {"bed_stress_ratio": bed_stress_ratio(col, stress)}
+    for k, name in enumerate(BALANCE_COLUMNS):
+        row[name] = float(a.fb_out[k] / n) if n > 0 else math.nan
+    a.fb_out[:] = 0.0
+    return row
+
+
+def summary(scene, col: Column, a, stress: GrainStress, interval: float,
+            bed_surface: float) -> dict:
+    """The fluid at the end of a run: its relations (``relations``), settings,
+    the profile (h, u, tau_g, tau_f, tau, u_imposed at the nodes) and the
+    window it was solved from: the balance by construction (that profile
+    against that window: round-off but where tau_f < 0) and lagged (the
+    profile before the last update against it), the cells where tau_f < 0,
+    and the shares of the drag impulse that grains at rest, above the grid's
+    top and inside the bed took."""
+    fl = scene.fluid
+    ext = a.fb_ring_ext.sum(axis=0)
+    above_bed = ext[EXT_TOTAL] - ext[EXT_BELOW]
+    share = (lambda x: float(x / above_bed)) if above_bed != 0 else (lambda x: math.nan)
+    return {"feedback": fl.feedback, "dt_fluid": interval, "window": fl.window,
+            "window_intervals": int(a.fb_info[0]), "bed_surface": float(bed_surface),
+            **relations(scene),
+            "bed_stress_ratio_end": bed_stress_ratio(col, stress),
+            "balance_heights": list(BALANCE_HEIGHTS),
+            "balance_construction": balance(col, a.fb_tab, stress),
+            "balance_lagged": balance(col, a.fb_prev, stress),
+            "clamped_cells": clamped_cells(col, stress),
+            "impulse_at_rest_share": share(ext[EXT_STATIC]),
+            "impulse_above_grid_share": share(ext[EXT_ABOVE]),
+            "impulse_in_bed_relative": share(ext[EXT_BELOW]),
+            "profile_end": profile_record(col, a.fb_tab, stress)}

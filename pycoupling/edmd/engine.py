@@ -27,9 +27,8 @@ from ..bed import Bed, bed_surface_height
 from ..errors import (EngineError, InelasticCollapseError, LostGrainsError, OverlapError,
                       RefusedError, StallError, StateError, WallClockError)
 from ..fluid import drag_law_code
-from ..fluid_column import (BALANCE_HEIGHTS, EXT_ABOVE, EXT_BELOW, EXT_STATIC, EXT_TOTAL, N_EXT,
-                            balance, bed_stress_ratio, clamped_cells, column_for, grain_stress,
-                            imposed_table, profile_record, relations, solve)
+from ..fluid_column import (N_EXT, column_for, end_interval, output_columns,
+                            summary as fluid_summary, window_arrays, window_stress)
 from ..scene import Scene, SceneError
 from ..snapshots import Snapshot, write_snapshot
 from . import core as c
@@ -48,8 +47,6 @@ DIMENSIONS = (2, 3)
 #: the State fields of the fluid feedback, and the Python-side arrays of its window
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
-#: time series columns of a run with feedback (Simulation.measure)
-BALANCE_COLUMNS = tuple(f"balance_{h:g}d" for h in BALANCE_HEIGHTS)
 
 
 def check_scene(scene: Scene) -> None:
@@ -184,25 +181,16 @@ class Simulation:
 
     @staticmethod
     def _feedback_setup(scene: Scene, width: float) -> dict:
-        """The arrays and numbers of the fluid feedback (dummies without it):
-        the State's table and sums, and the window of the last fluid.window /
-        fluid.dt_fluid intervals' sums (fb_ring, fb_ring_ext), the table in use
-        before the last update (fb_prev), [intervals in the window, next slot]
-        (fb_info) and the balance summed since the last output (fb_out: one per
-        BALANCE_HEIGHTS, then the count)."""
+        """The arrays and numbers of the fluid feedback (dummies without it): the
+        fluid state of fluid_column.window_arrays, whose table and sums are
+        also the State's."""
         if scene.fluid.feedback == "none":
             return {"params": {"feedback": False, "fb_n": 0, "fb_dh": 1.0},
                     "fb_tab": np.zeros((2, 1)), "fb_cells": np.zeros((2, 1)),
                     "fb_ext": np.zeros(N_EXT)}
         col = column_for(scene, width)
-        K = col.n_cells
-        n_w = int(round(scene.fluid.window / scene.fluid.dt_fluid))
-        return {"params": {"feedback": True, "fb_n": K, "fb_dh": col.dh},
-                "fb_tab": imposed_table(col), "fb_cells": np.zeros((2, K)),
-                "fb_ext": np.zeros(N_EXT), "fb_ring": np.zeros((n_w, 2, K)),
-                "fb_ring_ext": np.zeros((n_w, N_EXT)), "fb_prev": imposed_table(col),
-                "fb_info": np.zeros(2, np.int64),
-                "fb_out": np.zeros(len(BALANCE_HEIGHTS) + 1)}
+        return {"params": {"feedback": True, "fb_n": col.n_cells, "fb_dh": col.dh},
+                **window_arrays(col, scene.fluid.window, scene.fluid.dt_fluid)}
 
     def _assemble(self, arrays: dict, params: dict, time: float, k_drag: int) -> None:
         # the numba structure and Python share these arrays
@@ -309,74 +297,25 @@ class Simulation:
         return (n * self.fluid_steps) * self.scene.edmd.dt_drag
 
     def _window(self):
-        """tau_g over the intervals in the window (fluid_column.grain_stress)."""
-        a = self.arr
-        count = int(a.fb_info[0])
-        return grain_stress(self.column, a.fb_ring.sum(axis=0), a.fb_ring_ext.sum(axis=0),
-                            count * self.fluid_interval)
+        """tau_g over the intervals in the window (fluid_column.window_stress)."""
+        return window_stress(self.column, self.arr, self.fluid_interval)
 
     def fluid_update(self) -> None:
-        """At a fluid update (right after a drag update): the interval's sums
-        join the window (the oldest leaves), the balance of the interval
-        against the profile the grains felt in it is added for the next
-        output, the bed surface is re-measured and the profile is solved
-        anew from tau_g over the window, anchored there."""
-        a, col = self.arr, self.column
-        n_w = a.fb_ring.shape[0]
-        slot = int(a.fb_info[1])
-        a.fb_ring[slot] = a.fb_cells
-        a.fb_ring_ext[slot] = a.fb_ext
-        a.fb_cells[:] = 0.0
-        a.fb_ext[:] = 0.0
-        a.fb_info[0] = min(int(a.fb_info[0]) + 1, n_w)
-        a.fb_info[1] = (slot + 1) % n_w
-        interval = grain_stress(col, a.fb_ring[slot], a.fb_ring_ext[slot], self.fluid_interval)
-        a.fb_out[:-1] += balance(col, a.fb_tab, interval)
-        a.fb_out[-1] += 1
-        self.window_stress = self._window()
+        """At a fluid update (right after a drag update): the window moves on and
+        the profile is solved anew from it (fluid_column.end_interval), anchored
+        at the bed surface re-measured now."""
+        self.window_stress = end_interval(self.column, self.arr, self.fluid_interval)
         self.remeasure_bed_surface(True)
-        a.fb_prev[:] = a.fb_tab
-        a.fb_tab[:] = solve(col, self.window_stress)
 
     def feedback_columns(self) -> dict:
-        """The time series columns of the feedback at an output: tau_f(0)/tau of
-        the window the profile was solved from, and the momentum balance
-        (tau_f + tau_g - tau)/tau at BALANCE_HEIGHTS averaged over the fluid
-        intervals since the last output (tau_f of the profile the grains felt,
-        tau_g what they took; NaN when no interval ended since)."""
-        a = self.arr
-        n = a.fb_out[-1]
-        row = {"bed_stress_ratio": bed_stress_ratio(self.column, self.window_stress)}
-        for k, name in enumerate(BALANCE_COLUMNS):
-            row[name] = float(a.fb_out[k] / n) if n > 0 else math.nan
-        a.fb_out[:] = 0.0
-        return row
+        """The time series columns of the feedback at an output
+        (fluid_column.output_columns)."""
+        return output_columns(self.column, self.arr, self.window_stress)
 
     def feedback_summary(self) -> dict:
-        """The fluid at the end of the run: its relations (fluid_column.relations),
-        settings, the profile (h, u, tau_g, tau_f, tau, u_imposed at the nodes) and
-        the window it was solved from: the balance by construction (that
-        profile against that window: round-off but where tau_f < 0) and lagged
-        (the profile before the last update against it), the cells where
-        tau_f < 0, and the shares of the drag impulse that grains at rest,
-        above the grid's top and inside the bed took."""
-        a, col, fl = self.arr, self.column, self.scene.fluid
-        w = self.window_stress
-        ext = a.fb_ring_ext.sum(axis=0)
-        above_bed = ext[EXT_TOTAL] - ext[EXT_BELOW]
-        share = (lambda x: float(x / above_bed)) if above_bed != 0 else (lambda x: math.nan)
-        return {"feedback": fl.feedback, "dt_fluid": self.fluid_interval, "window": fl.window,
-                "window_intervals": int(a.fb_info[0]), "bed_surface": float(a.fl[0]),
-                **relations(self.scene),
-                "bed_stress_ratio_end": bed_stress_ratio(col, w),
-                "balance_heights": list(BALANCE_HEIGHTS),
-                "balance_construction": balance(col, a.fb_tab, w),
-                "balance_lagged": balance(col, a.fb_prev, w),
-                "clamped_cells": clamped_cells(col, w),
-                "impulse_at_rest_share": share(ext[EXT_STATIC]),
-                "impulse_above_grid_share": share(ext[EXT_ABOVE]),
-                "impulse_in_bed_relative": share(ext[EXT_BELOW]),
-                "profile_end": profile_record(col, a.fb_tab, w)}
+        """The fluid at the end of the run (fluid_column.summary)."""
+        return fluid_summary(self.scene, self.column, self.arr, self.window_stress,
+                             self.fluid_interval, float(self.arr.fl[0]))
 
     def _raise(self, status: int) -> None:
         i, j = int(self.arr.cnt[c.C_BAD_I]), int(self.arr.cnt[c.C_BAD_J])
