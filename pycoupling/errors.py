@@ -1,7 +1,8 @@
 """The error types of the package: bad input, and failed engine runs by kind.
 
 Bad input (``InputError`` and its subclasses: ``PathError``,
-``pycoupling.scene.SceneError``, ``pycoupling.sweepfile.SweepError``) is found
+``pycoupling.scene.SceneError``, ``pycoupling.sweepfile.SweepError``, and
+``MissingEngineError`` for an engine's part this machine lacks) is found
 before anything runs; the command line answers it with exit status 2 and one
 line.
 
@@ -45,6 +46,12 @@ class PathError(InputError):
     """A path that cannot be used: missing, a file where a folder is needed, not
     writable."""
     label = "bad path"
+
+
+class MissingEngineError(InputError):
+    """What an engine needs and this machine lacks (LIGGGHTS' shared library):
+    the message says which file was tried and what to install."""
+    label = "missing engine"
 
 
 class EngineError(RuntimeError):

@@ -426,6 +426,9 @@ class Liggghts:
     mpi_launcher: str = "mpirun"
     ranks: int = 1
     vtk: bool = False
+    interface: str = "auto"
+    library: str = "libliggghts.so.3"
+    dt_drag: float = 0.01
 
     def validate(self) -> None:
         _choice("liggghts.contact_model", self.contact_model, ("hertz", "hooke"))
@@ -449,13 +452,20 @@ class Liggghts:
         _check(isinstance(self.ranks, int) and 1 <= self.ranks <= 256, "liggghts.ranks",
                self.ranks, "an integer in [1, 256]")
         _check(isinstance(self.vtk, bool), "liggghts.vtk", self.vtk, "true or false")
+        _choice("liggghts.interface", self.interface, ("auto", "binary", "library"))
+        _check(isinstance(self.library, str) and self.library != "", "liggghts.library",
+               self.library, "a shared library's file name or path")
+        _check(_is_number(self.dt_drag) and 1e-6 <= self.dt_drag <= 1.0, "liggghts.dt_drag",
+               self.dt_drag, "a number in [1e-6, 1] t0")
 
 
 # Keys added after run folders existed, at the default that reproduces them.
 IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
                      ("fluid", "density_ratio"): 2.65, ("fluid", "dt_fluid"): 0.1,
                      ("fluid", "window"): 2.0, ("fluid", "grid_spacing"): 0.05,
-                     ("fluid", "grid_top"): 40.0}
+                     ("fluid", "grid_top"): 40.0, ("liggghts", "interface"): "auto",
+                     ("liggghts", "library"): "libliggghts.so.3",
+                     ("liggghts", "dt_drag"): 0.01}
 
 
 @dataclass(frozen=True)

@@ -299,10 +299,10 @@ def test_bad_feedback_input_is_one_line_and_exit_2(tmp_path, capsys, case):
         argv = ["run", "hard-disk-gas", "--engine", "edmd"]
         sets = {**FEEDBACK, "fluid.profile": "log"}
         pieces = ["fluid.feedback = 'momentum'", "bed.method = 'random'"]
-    else:  # LIGGGHTS has no feedback yet
+    else:  # LIGGGHTS' grains are spheres: the fluid's density ratio is theirs
         argv = ["run", "saltation-log", "--engine", "liggghts"]
         sets = FEEDBACK
-        pieces = ["fluid.feedback = 'momentum'", "liggghts engine", "not built"]
+        pieces = ["grains.mass_model = 'disk'", "liggghts engine", "'sphere'"]
     for k, v in sets.items():
         argv += ["--set", f"{k}={v}"]
     assert main(argv + ["--quiet", "--out", str(out)]) == 2

@@ -53,7 +53,6 @@ import math
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..scene import SceneError
 
@@ -184,6 +183,7 @@ def overlaps(x, y, z, diameter, width: float, depth: float,
         tall = 2.0 * (float(y0.max()) + 4.0 * float(a.max())) + 1.0
     # the second mod maps np.mod's round-off result `width` (for x = -1e-17) to 0
     pts = np.column_stack([np.mod(x, width) % width, y0, np.mod(z, depth) % depth])
+    from scipy.spatial import cKDTree  # here: scipy costs most of the package's import time
     tree = cKDTree(pts, boxsize=[width, tall, depth])
     pairs = tree.query_pairs(2.0 * float(a.max()), output_type="ndarray")
     if len(pairs) == 0:

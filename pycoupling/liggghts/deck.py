@@ -28,6 +28,7 @@ import numpy as np
 
 from ..bed import Bed, bed_surface_height
 from ..scene import Scene, SceneError
+from .library import load
 from .units import Contact, Units, calibrate_contact, scene_units
 
 TEMPLATE_DIR = "templates"  # inside the package pycoupling.liggghts
@@ -111,29 +112,82 @@ def check_scene(scene: Scene) -> None:
     if scene.box.lid is not None:
         raise SceneError(f"box.lid = {scene.box.lid!r} is not allowed with the liggghts engine: "
                          "none (the top is shrink-wrapped)")
-    if scene.fluid.feedback != "none":
-        raise SceneError(f"fluid.feedback = {scene.fluid.feedback!r} is not allowed with the "
-                         "liggghts engine: 'none' (the fluid feedback is not built for LIGGGHTS "
-                         "yet; run it with --engine edmd)")
-    if scene.fluid.bed_surface != "fixed":
-        raise SceneError(f"fluid.bed_surface = {scene.fluid.bed_surface!r} is not allowed with the "
-                         "liggghts engine: 'fixed' (re-measuring y_s needs a solid-fraction "
-                         "profile inside the drag variable)")
+    lg, fl = scene.liggghts, scene.fluid
+    if fl.feedback != "none":
+        if lg.interface == "binary":
+            raise SceneError(f"liggghts.interface = 'binary' is not allowed with fluid.feedback = "
+                             f"{fl.feedback!r}: 'library' or 'auto' (Python gives the drag "
+                             "between chunks of the run, through LIGGGHTS' shared library)")
+        if scene.mass_exponent != 3:
+            raise SceneError(f"grains.mass_model = {scene.grains.mass_model!r} is not allowed with "
+                             f"fluid.feedback = {fl.feedback!r} on the liggghts engine: 'sphere' "
+                             "(LIGGGHTS' grains are spheres, and the fluid's density ratio is "
+                             "the spheres')")
+        drag_steps_check(scene)
+    elif fl.bed_surface != "fixed":
+        raise SceneError(f"fluid.bed_surface = {fl.bed_surface!r} is not allowed with the "
+                         "liggghts engine without fluid feedback: 'fixed' (re-measuring y_s "
+                         "needs a solid-fraction profile inside the drag variable)")
+    if interface(scene) == "library" and lg.ranks > 1:
+        why = (f"fluid.feedback = {fl.feedback!r}" if fl.feedback != "none"
+               else "liggghts.interface = 'library'")
+        raise SceneError(f"liggghts.ranks = {lg.ranks} is not allowed with {why}: 1 (the shared "
+                         "library runs in one process, lammps_open_no_mpi)")
+    if interface(scene) == "library":
+        load(lg.library)  # MissingEngineError: which file was tried, what to install
+
+
+def interface(scene: Scene) -> str:
+    """'library' or 'binary': how a run of `scene` runs LIGGGHTS
+    (liggghts.interface; 'auto' is the library with fluid feedback)."""
+    lg = scene.liggghts
+    if lg.interface == "auto":
+        return "library" if scene.fluid.feedback != "none" else "binary"
+    return lg.interface
+
+
+def drag_steps_check(scene: Scene) -> None:
+    """With feedback: fluid.dt_fluid and run.output_interval must be whole
+    multiples of liggghts.dt_drag (the fluid is updated, and the series
+    written, right after a drag update)."""
+    dt = scene.liggghts.dt_drag
+    for key, value in (("fluid.dt_fluid", scene.fluid.dt_fluid),
+                       ("run.output_interval", scene.run.output_interval)):
+        n = round(value / dt)
+        if n < 1 or abs(value - n * dt) > 1e-9 * value:
+            raise SceneError(f"{key} = {value!r} is not allowed with fluid feedback on the "
+                             f"liggghts engine: a whole multiple of liggghts.dt_drag = {dt!r} t0")
 
 
 def step_counts(scene: Scene, t_contact_s: float, units: Units) -> tuple[float, int, int, int]:
     """(dt_s, steps, output_steps, snapshot_steps): the largest dt <=
-    timestep_fraction * t_contact that divides the output interval."""
+    timestep_fraction * t_contact that divides the output interval; with
+    fluid feedback, the largest that divides liggghts.dt_drag (which divides
+    the output interval: ``drag_steps_check``)."""
     target = scene.liggghts.timestep_fraction * t_contact_s
     out_s = scene.run.output_interval * units.time_s
-    output_steps = max(1, math.ceil(out_s / target - 1e-9))
-    dt = out_s / output_steps
+    if scene.fluid.feedback != "none":
+        drag_s = scene.liggghts.dt_drag * units.time_s
+        per_drag = max(1, math.ceil(drag_s / target - 1e-9))
+        dt = drag_s / per_drag
+        output_steps = per_drag * round(scene.run.output_interval / scene.liggghts.dt_drag)
+    else:
+        output_steps = max(1, math.ceil(out_s / target - 1e-9))
+        dt = out_s / output_steps
     steps = int(round(scene.run.duration * units.time_s / dt))
     steps = max(output_steps, output_steps * round(steps / output_steps))
     snap = 0
     if scene.run.snapshot_interval > 0:
         snap = max(1, int(round(scene.run.snapshot_interval * units.time_s / dt)))
     return dt, steps, output_steps, snap
+
+
+def chunk_steps(scene: Scene, deck: "Deck") -> int:
+    """The steps of one chunk of a library run: liggghts.dt_drag with fluid
+    feedback (Python gives the drag after each), else the output interval."""
+    if scene.fluid.feedback != "none":
+        return int(round(scene.liggghts.dt_drag * deck.units.time_s / deck.dt_s))
+    return deck.output_steps
 
 
 def modulus_flag(youngs_modulus: float) -> str:
@@ -216,7 +270,10 @@ def build_deck(scene: Scene, bed: Bed, velocities: np.ndarray | None = None,
     if scene.box.gravity > 0:
         gravity = template("gravity.in").substitute(gravity=_num(scene.box.gravity * units.gravity))
     drag = ""
-    if fl.profile != "none" and fl.u_star > 0:
+    if fl.feedback != "none":
+        drag = ("# drag: given by pycoupling between chunks of liggghts.dt_drag, from the fluid "
+                "with feedback\n# (pycoupling.liggghts.coupled, pycoupling.fluid_column)")
+    elif fl.profile != "none" and fl.u_star > 0:
         tau_s = fl.tau * units.time_s
         if fl.drag_law == "linear":
             force = f"mass*(v_uf-vx)/{_num(tau_s)}"

@@ -33,23 +33,31 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 
 from ..bed import Bed
-from ..errors import EngineError, RefusedError
+from .. import fluid_column as fc
+from ..errors import EngineError, RefusedError, StateError
 from ..fluid import fluid_velocity
 from ..scene import Scene
 from ..snapshots import SNAPSHOT_DIR, Snapshot, write_snapshot
 from .deck import (DECK_FILE, DUMP_DIR, FINAL_RESTART_FILE, MAX_TIMESTEP_RATIO, RESUME_FILE,
-                   SERIES_FILE, Deck, build_deck, check_scene, shortest_contact_s)  # noqa: F401
-from .launch import LOG_FILE, SCREEN_FILE, Command, watch_run
+                   SERIES_FILE, Deck, build_deck, check_scene, chunk_steps, interface,  # noqa: F401
+                   shortest_contact_s)
+from .coupled import (DONE_LINE, FLUID_SERIES_FILE, FLUID_STATE_FILE, PLAN_FILE,
+                      write_plan)
+from .launch import LOG_FILE, SCREEN_FILE, Command, LibraryCommand, chunk_filter, watch_run
 from .parse import parse_loop_time, parse_version, read_dump, read_series
 
+#: a continued run with fluid feedback reads the saved fluid state under this name
+RESUME_FLUID_FILE = "resume_fluid.npz"
 #: the scenes' box.dimensions this engine runs (pycoupling.runner.check_dimensions,
 #: which also calls check_scene: what the deck cannot run, refused before anything runs)
 DIMENSIONS = (2, 3)
@@ -115,13 +123,29 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     for name, text in deck.files.items():
         (out / name).write_text(text)
     (out / FINAL_RESTART_FILE).unlink(missing_ok=True)
+    library = interface(scene) == "library"
+    feedback = scene.fluid.feedback != "none"
+    for old in (FLUID_SERIES_FILE, FLUID_STATE_FILE, RESUME_FLUID_FILE):
+        (out / old).unlink(missing_ok=True)
     if resume is not None:
-        shutil.copyfile(resume, out / RESUME_FILE)
+        if feedback:
+            unbundle_state(resume, out / RESUME_FILE, out / RESUME_FLUID_FILE)
+        else:
+            shutil.copyfile(resume, out / RESUME_FILE)
     for old in (out / DUMP_DIR).glob("grains*"):  # a previous run's dumps
         old.unlink()
     if deck.snapshot_steps:
         (out / DUMP_DIR).mkdir(exist_ok=True)
-    command = Command.from_scene(scene)
+    if library:
+        write_plan(out, {"scene": scene.to_dict(), "library": scene.liggghts.library,
+                         "deck": DECK_FILE, "log": LOG_FILE, "chunk": chunk_steps(scene, deck),
+                         "steps": deck.steps, "output_steps": deck.output_steps,
+                         "dt_s": deck.dt_s, "width": bed.width, "surface": deck.surface,
+                         "resume_fluid": RESUME_FLUID_FILE if resume is not None and feedback
+                         else None})
+        command = LibraryCommand()
+    else:
+        command = Command.from_scene(scene)
     ke_limit = blowup_limit(scene, bed, velocities)
     bar = None
     on_row = None
@@ -134,23 +158,33 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     try:
         outcome = watch_run(command, DECK_FILE, out, scene.run.wall_time_limit,
                             n_atoms=deck.n_atoms, n_mobile=deck.n_mobile,
-                            ke_limit_j=ke_limit * deck.units.energy_j, on_row=on_row)
+                            ke_limit_j=ke_limit * deck.units.energy_j, on_row=on_row,
+                            keep=chunk_filter(deck.thermo_steps) if library else None)
     finally:
         if bar is not None:
             bar.close()
     series = _series(out, deck)
-    loop = parse_loop_time(outcome.screen)
+    loop = library_loop(outcome.screen) if library else parse_loop_time(outcome.screen)
     if loop is None or loop["steps"] != deck.steps:
-        raise EngineError("LIGGGHTS ended without finishing its run (no matching 'Loop time' "
-                          "line)", out, outcome.screen.strip().splitlines()[-1]
+        raise EngineError("LIGGGHTS ended without finishing its run (no matching "
+                          f"{'driver' if library else 'Loop time'} line)", out,
+                          outcome.screen.strip().splitlines()[-1]
                           if outcome.screen.strip() else None)
+    fluid_extra = {}
+    if feedback:
+        series, fluid_extra = _fluid_results(scene, bed, out, series)
     n_snap = _snapshots(out, deck) if deck.snapshot_steps else 0
     if state is not None:
         if not (out / FINAL_RESTART_FILE).exists():
             raise EngineError(f"LIGGGHTS wrote no {FINAL_RESTART_FILE} (write_restart)", out)
-        os.replace(out / FINAL_RESTART_FILE, state)
+        if feedback:
+            bundle_state(out / FINAL_RESTART_FILE, out / FLUID_STATE_FILE, state)
+            (out / FINAL_RESTART_FILE).unlink()
+        else:
+            os.replace(out / FINAL_RESTART_FILE, state)
     if resume is not None:
         (out / RESUME_FILE).unlink(missing_ok=True)
+        (out / RESUME_FLUID_FILE).unlink(missing_ok=True)
     wall = time.perf_counter() - start
     loop_s = loop["loop_time_s"]
     steps = deck.steps
@@ -170,9 +204,82 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
         "files": {"deck": DECK_FILE, "data": "bed.data", "screen": SCREEN_FILE,
                   "log": LOG_FILE, "series": SERIES_FILE},
         "collisions_column": "number of contacts at the output time (not new contacts)",
+        "interface": "library" if library else "binary",
     }
+    if library:
+        extra["library"] = scene.liggghts.library
+        extra["chunk_steps"] = chunk_steps(scene, deck)
+        extra["files"]["plan"] = PLAN_FILE
+    extra.update(fluid_extra)
     extra.update(deck.meta)
     return series, extra
+
+
+def bundle_state(restart: Path, fluid: Path, state: Path) -> None:
+    """The saved state of a run with fluid feedback, in one file (the runner
+    records one state file per run): an .npz of the restart file's bytes and
+    the fluid state's arrays (pycoupling.liggghts.coupled), written atomically."""
+    state = Path(state)
+    with np.load(fluid) as data:
+        arrays = {k: data[k] for k in data.files}
+    raw = np.frombuffer(Path(restart).read_bytes(), np.uint8)
+    tmp = state.with_name(f".{state.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, restart=raw, **{f"fluid_{k}": v for k, v in arrays.items()})
+    os.replace(tmp, state)
+
+
+def unbundle_state(state: Path, restart: Path, fluid: Path) -> None:
+    """``bundle_state`` undone: the restart file and the fluid state's file."""
+    try:
+        with np.load(state) as data:
+            Path(restart).write_bytes(data["restart"].tobytes())
+            arrays = {k[len("fluid_"):]: data[k] for k in data.files if k.startswith("fluid_")}
+    except (OSError, ValueError, KeyError) as exc:
+        raise StateError(f"{state}: not a saved LIGGGHTS state with fluid feedback "
+                         f"({type(exc).__name__}: {exc})") from None
+    with open(fluid, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def library_loop(screen: str) -> dict | None:
+    """The steps and the summed loop time from the driver's last line
+    (pycoupling.liggghts.coupled.DONE_LINE), or None without it."""
+    pattern = re.compile(r"pycoupling: ran (\d+) steps in (\d+) chunks, "
+                         r"loop time (\S+) s")
+    found = None
+    for line in screen.splitlines():
+        m = pattern.match(line.strip())
+        if m:
+            found = {"steps": int(m.group(1)), "chunks": int(m.group(2)),
+                     "loop_time_s": float(m.group(3))}
+    return found
+
+
+def _fluid_results(scene: Scene, bed: Bed, out: Path, series: pd.DataFrame
+                   ) -> tuple[pd.DataFrame, dict]:
+    """The series with the fluid's columns (the driver's fluid.txt, a row per
+    output step) and the summary's fluid_feedback (fluid_column.summary of
+    the final fluid state), as edmd's."""
+    path = out / FLUID_SERIES_FILE
+    if not path.exists() or not (out / FLUID_STATE_FILE).exists():
+        raise EngineError(f"the coupled run wrote no {FLUID_SERIES_FILE} or {FLUID_STATE_FILE}",
+                          out)
+    fluid = pd.read_csv(path, sep=" ")
+    if len(fluid) != len(series) or not np.allclose(fluid["t"], series["t"], atol=1e-9):
+        raise EngineError(f"{FLUID_SERIES_FILE} has {len(fluid)} rows at other times than the "
+                          f"{len(series)} of {SERIES_FILE}", out)
+    series = series.copy()
+    for name in fluid.columns[1:]:
+        series[name] = fluid[name].to_numpy()
+    col = fc.column_for(scene, bed.width)
+    with np.load(out / FLUID_STATE_FILE) as data:
+        a = SimpleNamespace(**{k: data[k].copy() for k in fc.WINDOW_ARRAYS})
+        surface = float(data["bed_surface"])
+    stress = fc.window_stress(col, a, scene.fluid.dt_fluid)
+    return series, {"fluid_feedback": fc.summary(scene, col, a, stress, scene.fluid.dt_fluid,
+                                                 surface),
+                    "bed_surface_height": surface}
 
 
 def engine_version(out: Path) -> str | None:

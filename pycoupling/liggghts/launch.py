@@ -20,6 +20,7 @@ import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -65,6 +66,51 @@ class Command:
         return env
 
 
+@dataclass(frozen=True)
+class LibraryCommand:
+    """A run through LIGGGHTS' shared library: this Python running
+    pycoupling.liggghts.coupled in the run folder (one rank), line-buffered
+    like the binary so that its last lines reach the watchdog."""
+
+    def argv(self, deck: str, log: str = LOG_FILE) -> list[str]:
+        line_buffered = [shutil.which("stdbuf"), "-oL"] if shutil.which("stdbuf") else []
+        return line_buffered + [sys.executable, "-u", "-m", "pycoupling.liggghts.coupled", "."]
+
+    def environment(self) -> dict:
+        env = dict(os.environ)
+        # the child imports this very package, installed or not
+        package_root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH"))
+                                            if p)
+        return env
+
+
+def chunk_filter(thermo_steps: int) -> Callable[[str], bool]:
+    """Which screen lines of a library run go into screen.txt: each chunk's
+    'run N pre no post no', its repeated thermo header, its thermo rows off
+    the thermo interval, its one-line 'Loop time' and the blank lines between
+    are left out (hundreds per t0); every line is still scanned."""
+    seen = {"header": False}
+
+    def keep(text: str) -> bool:
+        if text.startswith("run ") and text.endswith("pre no post no"):
+            return False
+        if text.startswith("Loop time of") or (text == "" and seen["header"]):
+            return False
+        if text.startswith("Step "):
+            first = not seen["header"]
+            seen["header"] = True
+            return first
+        words = text.split()
+        if words and words[0].isdigit() and seen["header"]:
+            step = int(words[0])
+            if step % thermo_steps or step == seen.get("row"):
+                return False
+            seen["row"] = step
+        return True
+    return keep
+
+
 @dataclass
 class Outcome:
     screen: str
@@ -94,10 +140,12 @@ def _stop(proc: subprocess.Popen, grace: float = 2.0) -> None:
 
 def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float,
               n_atoms: int | None = None, n_mobile: int = 0, ke_limit_j: float | None = None,
-              on_row: Callable[[dict], None] | None = None) -> Outcome:
+              on_row: Callable[[dict], None] | None = None,
+              keep: Callable[[str], bool] | None = None) -> Outcome:
     """Run `deck` (a file name inside run_dir) and watch it; see the module
     docstring.  on_row is called with every thermo row (a dict keyed by the
-    thermo header, e.g. Step, Atoms, ke)."""
+    thermo header, e.g. Step, Atoms, ke); keep(line) says whether a line
+    goes into screen.txt and the outcome's screen (default: all)."""
     run_dir = Path(run_dir)
     argv = command.argv(deck)
     start = time.perf_counter()
@@ -136,9 +184,10 @@ def watch_run(command: Command, deck: str, run_dir: Path, wall_time_limit: float
             if line is None:
                 done = True
                 break
-            out.write(line)
-            screen.append(line)
             text = line.strip()
+            if keep is None or keep(text) or is_error_line(text):
+                out.write(line)
+                screen.append(line)
             if is_error_line(text):
                 failure = ((LostGrainsError, "grains were lost", text) if "Lost atoms" in text
                            else (EngineError, "LIGGGHTS reported an error", text))
