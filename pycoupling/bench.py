@@ -26,6 +26,16 @@
    edmd.sleep_velocity there, on both engines (LIGGGHTS on the deeper bed,
    snapshots every 0.5 t0); printed, in the JSON file, and drawn in
    cost_by_depth.png beside it.
+7. The cost of fluid feedback (``feedback_cost``), each engine on the feedback
+   scenes (saltation-log-feedback, saltation-parabolic-feedback) from one bed:
+   wall time per t0 with the imposed fluid, with the whole feedback machinery
+   but a fluid too dense to be slowed (fluid.density_ratio = 1e6: the same
+   physics, so the ratio is the fluid code's own cost) and with feedback as
+   shipped (s = 2.65: other physics, so its ratio also holds the change of
+   the transport itself).  The imposed runs of edmd re-measure the surface as
+   the feedback does (fluid.bed_surface = 'measured'); LIGGGHTS' can only
+   keep it fixed, and run on the binary.  LIGGGHTS' feedback runs start a
+   Python process (about 1 s) that the binary's do not: in the wall time.
 Figures only: nothing here asserts a time.
 
     python -m pycoupling.bench [--quick] [--out bench/bench.json] [--no-liggghts]
@@ -129,6 +139,39 @@ def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
                                                       / out[f"{label}_liggghts_sim_t0_per_wall_s"])
     out[f"{label}_grains"] = e["n_grains"]
     out[f"{label}_edmd_events"] = e["events"]
+    return out
+
+
+#: the feedback scenes that ``feedback_cost`` times, by label
+FEEDBACK_SCENES = (("log", "saltation-log-feedback"), ("parabolic", "saltation-parabolic-feedback"))
+
+
+def feedback_cost(duration: float, folder: Path, engines=("edmd", "liggghts")) -> dict:
+    """Section 7 of the module notes: per engine and scene, t0 per wall second
+    imposed, with the machinery (s = 1e6) and with feedback, and the ratios
+    of wall time per t0 to the imposed run's."""
+    out = {}
+    for label, name in FEEDBACK_SCENES:
+        base = {"run.duration": duration, "run.snapshot_interval": 0.0}
+        variants = {"imposed": {"fluid.feedback": "none"},
+                    "machinery": {"fluid.density_ratio": 1e6},
+                    "feedback": {}}
+        bed = None
+        for engine in engines:
+            rate = {}
+            for tag, over in variants.items():
+                sets = {**base, **over}
+                if tag == "imposed" and engine == "liggghts":
+                    sets["fluid.bed_surface"] = "fixed"
+                run_dir = folder / f"fb-{label}-{engine}-{tag}"
+                summary = run_scene(load_scene(name, sets), engine, run_dir, bed_file=bed)
+                bed = bed or run_dir / "bed.csv"
+                rate[tag] = summary["sim_time"] / summary["engine_wall_time_s"]
+                out[f"feedback_{label}_{engine}_{tag}_sim_t0_per_wall_s"] = rate[tag]
+                out[f"feedback_{label}_{engine}_{tag}_mean_flux"] = summary["mean_flux"]
+            for tag in ("machinery", "feedback"):
+                out[f"feedback_{label}_{engine}_{tag}_wall_per_t0_over_imposed"] = \
+                    rate["imposed"] / rate[tag]
     return out
 
 
@@ -302,6 +345,15 @@ def main(argv: list[str] | None = None) -> int:
                       f"(x{figures[f'{label}_speed_ratio_edmd_over_liggghts']:.2f}); "
                       f"to a 5 % error bar: edmd {figures[f'{label}_edmd_wall_s_to_5pc_error']:.3g} s, "
                       f"LIGGGHTS {figures[f'{label}_liggghts_wall_s_to_5pc_error']:.3g} s", flush=True)
+    print("the cost of fluid feedback (wall time per t0 over the imposed fluid's):", flush=True)
+    engines = ("edmd",) if args.no_liggghts else ("edmd", "liggghts")
+    with tempfile.TemporaryDirectory() as d:
+        figures.update(feedback_cost(10.0 if args.quick else 60.0, Path(d), engines))
+    for label, _ in FEEDBACK_SCENES:
+        for engine in engines:
+            f = lambda tag: figures[f"feedback_{label}_{engine}_{tag}_wall_per_t0_over_imposed"]  # noqa: E731
+            print(f"  {label} {engine}: machinery (s = 1e6) x{f('machinery'):.3f}, "
+                  f"feedback (s = 2.65) x{f('feedback'):.3f}", flush=True)
     print("edmd cost against bed depth:", flush=True)
     figures.update(depth_scaling(10.0 if args.quick else 20.0, (1,) if args.quick else (1, 2, 3)))
     out = Path(args.out)

@@ -37,8 +37,6 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from ..scene import Scene, SceneError
 
@@ -103,6 +101,7 @@ def hertz_reduced_contact(b: float) -> tuple[float, float]:
         return u[0]
     back.terminal = True
     back.direction = -1
+    from scipy.integrate import solve_ivp  # here: scipy is slow to import
     sol = solve_ivp(rhs, (0.0, 50.0), [0.0, 1.0], events=back, rtol=1e-10, atol=1e-12,
                     max_step=0.01, first_step=1e-6)
     if not sol.t_events[0].size:
@@ -129,6 +128,7 @@ def hertz_input_restitution(r: float) -> tuple[float, float]:
     e, s = hertz_reduced_contact(beta_of_restitution(r))
     if abs(e - r) < 1e-7:  # LIGGGHTS' own mapping is exact: pass r itself
         return r, s
+    from scipy.optimize import brentq
     b = brentq(lambda b: hertz_reduced_contact(b)[0] - r, 0.0, 0.95, xtol=1e-12)
     return restitution_of_beta(b), hertz_reduced_contact(b)[1]
 
