@@ -28,14 +28,20 @@
    cost_by_depth.png beside it.
 7. The cost of fluid feedback (``feedback_cost``), each engine on the feedback
    scenes (saltation-log-feedback, saltation-parabolic-feedback) from one bed:
-   wall time per t0 with the imposed fluid, with the whole feedback machinery
-   but a fluid too dense to be slowed (fluid.density_ratio = 1e6: the same
-   physics, so the ratio is the fluid code's own cost) and with feedback as
-   shipped (s = 2.65: other physics, so its ratio also holds the change of
-   the transport itself).  The imposed runs of edmd re-measure the surface as
-   the feedback does (fluid.bed_surface = 'measured'); LIGGGHTS' can only
-   keep it fixed, and run on the binary.  LIGGGHTS' feedback runs start a
-   Python process (about 1 s) that the binary's do not: in the wall time.
+   wall time per t0 with feedback over that with the imposed fluid (the
+   issue's ratio; it also holds the change of the transport that the
+   feedback makes), and the share of the feedback run's wall time spent in
+   the fluid code itself (edmd: its fluid updates, not the binning inside
+   the drag kernel; LIGGGHTS: the drag and fluid updates between the chunks).
+   The imposed runs keep the surface fixed, as the seed's model does (with
+   the imposed fluid a re-measured surface erodes without bound), LIGGGHTS'
+   on the binary.  For LIGGGHTS the ratio is also given at its steady rate
+   (LIGGGHTS' loop time, plus the fluid code's with feedback, per t0), without
+   the start-up of a run, which the coupled one's Python process lengthens
+   by about 1 s.  No variant has the machinery
+   without its physics: a large fluid.density_ratio is the strongest
+   feedback, not none (rho_f u*^2 -> 0), and the laminar one does not
+   depend on it.
 Figures only: nothing here asserts a time.
 
     python -m pycoupling.bench [--quick] [--out bench/bench.json] [--no-liggghts]
@@ -147,31 +153,34 @@ FEEDBACK_SCENES = (("log", "saltation-log-feedback"), ("parabolic", "saltation-p
 
 
 def feedback_cost(duration: float, folder: Path, engines=("edmd", "liggghts")) -> dict:
-    """Section 7 of the module notes: per engine and scene, t0 per wall second
-    imposed, with the machinery (s = 1e6) and with feedback, and the ratios
-    of wall time per t0 to the imposed run's."""
+    """Section 7 of the module notes: per scene and engine, t0 per wall second
+    imposed and with feedback, their ratio of wall time per t0, and the fluid
+    code's share of the feedback run's wall time."""
     out = {}
     for label, name in FEEDBACK_SCENES:
         base = {"run.duration": duration, "run.snapshot_interval": 0.0}
-        variants = {"imposed": {"fluid.feedback": "none"},
-                    "machinery": {"fluid.density_ratio": 1e6},
-                    "feedback": {}}
         bed = None
         for engine in engines:
-            rate = {}
-            for tag, over in variants.items():
-                sets = {**base, **over}
-                if tag == "imposed" and engine == "liggghts":
-                    sets["fluid.bed_surface"] = "fixed"
+            imposed = {**base, "fluid.feedback": "none", "fluid.bed_surface": "fixed"}
+            rate, steady = {}, {}
+            for tag, sets in (("imposed", imposed), ("feedback", base)):
                 run_dir = folder / f"fb-{label}-{engine}-{tag}"
                 summary = run_scene(load_scene(name, sets), engine, run_dir, bed_file=bed)
                 bed = bed or run_dir / "bed.csv"
                 rate[tag] = summary["sim_time"] / summary["engine_wall_time_s"]
-                out[f"feedback_{label}_{engine}_{tag}_sim_t0_per_wall_s"] = rate[tag]
-                out[f"feedback_{label}_{engine}_{tag}_mean_flux"] = summary["mean_flux"]
-            for tag in ("machinery", "feedback"):
-                out[f"feedback_{label}_{engine}_{tag}_wall_per_t0_over_imposed"] = \
-                    rate["imposed"] / rate[tag]
+                if engine == "liggghts":
+                    steady[tag] = summary["sim_time"] / (summary["loop_time_s"]
+                                                         + summary.get("fluid_code_wall_s", 0.0))
+                key = f"feedback_{label}_{engine}_{tag}"
+                out[f"{key}_sim_t0_per_wall_s"] = rate[tag]
+                out[f"{key}_mean_flux"] = summary["mean_flux"]
+            out[f"feedback_{label}_{engine}_fluid_code_share"] = \
+                summary["fluid_code_wall_s"] / summary["engine_wall_time_s"]
+            out[f"feedback_{label}_{engine}_wall_per_t0_over_imposed"] = \
+                rate["imposed"] / rate["feedback"]
+            if steady:
+                out[f"feedback_{label}_{engine}_steady_per_t0_over_imposed"] = \
+                    steady["imposed"] / steady["feedback"]
     return out
 
 
@@ -351,9 +360,14 @@ def main(argv: list[str] | None = None) -> int:
         figures.update(feedback_cost(10.0 if args.quick else 60.0, Path(d), engines))
     for label, _ in FEEDBACK_SCENES:
         for engine in engines:
-            f = lambda tag: figures[f"feedback_{label}_{engine}_{tag}_wall_per_t0_over_imposed"]  # noqa: E731
-            print(f"  {label} {engine}: machinery (s = 1e6) x{f('machinery'):.3f}, "
-                  f"feedback (s = 2.65) x{f('feedback'):.3f}", flush=True)
+            key = f"feedback_{label}_{engine}"
+            steady = figures.get(key + "_steady_per_t0_over_imposed")
+            print(f"  {label} {engine}: x{figures[key + '_wall_per_t0_over_imposed']:.3f} "
+                  + (f"(steady rate x{steady:.3f}) " if steady else "") +
+                  f"(Q_s {figures[key + '_imposed_mean_flux']:.3g} imposed, "
+                  f"{figures[key + '_feedback_mean_flux']:.3g} with feedback); the fluid code "
+                  f"{100 * figures[key + '_fluid_code_share']:.1f} % of the feedback run",
+                  flush=True)
     print("edmd cost against bed depth:", flush=True)
     figures.update(depth_scaling(10.0 if args.quick else 20.0, (1,) if args.quick else (1, 2, 3)))
     out = Path(args.out)

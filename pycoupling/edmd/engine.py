@@ -474,6 +474,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
         if resume is None:
             write_snapshot(out / "snapshots", 0, sim.snapshot())
     start = time.perf_counter()
+    fluid_wall = 0.0  # in the fluid updates (the binning at drag updates is in the kernel)
     bar = tqdm(total=run_.duration, unit="t0", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} t0 [{elapsed}<{remaining}]")
 
@@ -498,7 +499,9 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
         except EngineError as exc:
             raise type(exc)(exc.reason, out) from None
         if sim.feedback and t_next == sim.fluid_time(k_fluid):
+            tick = time.perf_counter()
             sim.fluid_update()
+            fluid_wall += time.perf_counter() - tick
             k_fluid += 1
         if snap_on and t_next == k_snap * run_.snapshot_interval:
             write_snapshot(out / "snapshots", k_snap, sim.snapshot())
@@ -535,6 +538,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False, resume: Path 
         extra.update(_gas_summary(scene, sim, frame))
     if sim.feedback:
         extra["fluid_feedback"] = sim.feedback_summary()
+        extra["fluid_code_wall_s"] = fluid_wall
     return frame, extra
 
 

@@ -25,7 +25,8 @@ profile is anchored.  It writes:
   fluid_column.output_columns) at every output step, the first at the start;
 - RUN_DIR/fluid_state.npz: the fluid state at the end (fluid_column.WINDOW_ARRAYS,
   the bed surface, the step), from which a continued run goes on;
-- on stdout, last, ``DONE_LINE`` with the steps run and the summed loop time.
+- on stdout, last, ``DONE_LINE``: the steps run, the summed loop time and the
+  fluid code's time.
 """
 from __future__ import annotations
 
@@ -49,8 +50,10 @@ from .library import Liggghts, load
 PLAN_FILE = "coupling.json"
 FLUID_SERIES_FILE = "fluid.txt"
 FLUID_STATE_FILE = "fluid_state.npz"
-#: the driver's last line: 'pycoupling: ran N steps in C chunks, loop time T s'
-DONE_LINE = "pycoupling: ran {steps} steps in {chunks} chunks, loop time {loop:.6g} s"
+#: the driver's last line: the steps, chunks, LIGGGHTS' summed loop time and the
+#: time of the fluid code between the chunks (drag updates, fluid updates)
+DONE_LINE = ("pycoupling: ran {steps} steps in {chunks} chunks, loop time {loop:.6g} s, "
+             "fluid code {fluid:.6g} s")
 
 
 def write_plan(run_dir: Path, plan: dict) -> None:
@@ -77,7 +80,7 @@ def drag_update(h, vx, m, mobile, dt, tau, law, profile, u_star, kappa, h0, delt
     """edmd's drag update (pycoupling.edmd.core.drag_and_sleep) on arrays: v_x
     of every mobile grain relaxed over dt towards u_f(h) (vx changed in place),
     its impulse binned; the drag at rest over dt of every other grain above
-    the bed binned as static."""
+    the bed binned as static.  Scene units."""
     for i in range(len(h)):
         u = column_velocity(h[i], profile, u_star, kappa, h0, delta, dh, n_cells, tab)
         if mobile[i]:
@@ -86,6 +89,24 @@ def drag_update(h, vx, m, mobile, dt, tau, law, profile, u_star, kappa, h0, delt
             vx[i] = vnew
         elif h[i] > 0.0 and u != 0.0:
             deposit(h[i], m[i] * drag_at_rest(u, tau, law) * dt, dh, n_cells, cells, ext, True)
+
+
+@numba.njit(cache=True)
+def drag_update_si(x, v, length, speed, surface, m, mobile, dt, tau, law, profile, u_star,
+                   kappa, h0, delta, dh, n_cells, tab, cells, ext):
+    """``drag_update`` on LIGGGHTS' arrays (natoms, 3) in SI units: heights
+    from x's z (the scene's y), v's x component changed in place."""
+    n = x.shape[0]
+    h = np.empty(n)
+    vx = np.empty(n)
+    for i in range(n):
+        h[i] = x[i, 2] / length - surface
+        vx[i] = v[i, 0] / speed
+    drag_update(h, vx, m, mobile, dt, tau, law, profile, u_star, kappa, h0, delta, dh,
+                n_cells, tab, cells, ext)
+    for i in range(n):
+        if mobile[i]:
+            v[i, 0] = vx[i] * speed
 
 
 class Fluid:
@@ -118,20 +139,15 @@ class Fluid:
         self.stress = fc.window_stress(self.col, self.a, self.interval)
         self.rows = []
 
-    def heights(self, x: np.ndarray) -> np.ndarray:
-        return x[:, 2] / self.units.length_m - self.surface  # LIGGGHTS z is the scene's y
-
     def drag(self, lmp: Liggghts) -> None:
-        """The drag update after a chunk: v_x of the mobile grains, in place."""
+        """The drag update after a chunk: v_x of the mobile grains."""
         x = lmp.gather("x", 3)
         v = lmp.gather("v", 3)
-        u0 = self.units.velocity_m_s
-        vx = v[:, 0] / u0
         c, a = self.col, self.a
-        drag_update(self.heights(x), vx, self.mass, self.mobile, self.dt, self.tau, self.law,
-                    c.profile, c.u_star, c.kappa, c.h0, c.delta, c.dh, c.n_cells, a.fb_tab,
-                    a.fb_cells, a.fb_ext)
-        v[:, 0] = np.where(self.mobile, vx * u0, v[:, 0])
+        drag_update_si(x, v, self.units.length_m, self.units.velocity_m_s, self.surface,
+                       self.mass, self.mobile, self.dt, self.tau, self.law, c.profile,
+                       c.u_star, c.kappa, c.h0, c.delta, c.dh, c.n_cells, a.fb_tab, a.fb_cells,
+                       a.fb_ext)
         lmp.scatter("v", v)
 
     def update(self, lmp: Liggghts) -> None:
@@ -183,7 +199,7 @@ def main(run_dir: str) -> int:
     step = fluid.start_step if feedback else 0
     if feedback:
         fluid.record(step / t0_steps)
-    loop = 0.0
+    loop = fluid_wall = 0.0
     n_chunks = steps // chunk
     for k in range(1, n_chunks + 1):
         start = time.perf_counter()
@@ -191,18 +207,20 @@ def main(run_dir: str) -> int:
         loop += time.perf_counter() - start
         step += chunk
         if feedback:
+            start = time.perf_counter()
             fluid.drag(lmp)
             if k % fluid.fluid_chunks == 0:
                 fluid.update(lmp)
             if (k * chunk) % out_steps == 0:
                 fluid.record(step / t0_steps)
+            fluid_wall += time.perf_counter() - start
     lmp.command(f"log {plan['log']} append")
     for line in tail:
         lmp.command(line)
     if feedback:
         fluid.write(run_dir, step)
     lmp.close()
-    print(DONE_LINE.format(steps=steps, chunks=n_chunks, loop=loop), flush=True)
+    print(DONE_LINE.format(steps=steps, chunks=n_chunks, loop=loop, fluid=fluid_wall), flush=True)
     return 0
 
 

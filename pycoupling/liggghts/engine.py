@@ -208,6 +208,7 @@ def run(scene: Scene, bed: Bed, out: Path, progress: bool = False,
     }
     if library:
         extra["library"] = scene.liggghts.library
+        extra["fluid_code_wall_s"] = loop["fluid_code_s"]
         extra["chunk_steps"] = chunk_steps(scene, deck)
         extra["files"]["plan"] = PLAN_FILE
     extra.update(fluid_extra)
@@ -243,16 +244,16 @@ def unbundle_state(state: Path, restart: Path, fluid: Path) -> None:
 
 
 def library_loop(screen: str) -> dict | None:
-    """The steps and the summed loop time from the driver's last line
-    (pycoupling.liggghts.coupled.DONE_LINE), or None without it."""
+    """The steps, the summed loop time and the fluid code's time from the
+    driver's last line (pycoupling.liggghts.coupled.DONE_LINE), or None."""
     pattern = re.compile(r"pycoupling: ran (\d+) steps in (\d+) chunks, "
-                         r"loop time (\S+) s")
+                         r"loop time (\S+) s, fluid code (\S+) s")
     found = None
     for line in screen.splitlines():
         m = pattern.match(line.strip())
         if m:
             found = {"steps": int(m.group(1)), "chunks": int(m.group(2)),
-                     "loop_time_s": float(m.group(3))}
+                     "loop_time_s": float(m.group(3)), "fluid_code_s": float(m.group(4))}
     return found
 
 
