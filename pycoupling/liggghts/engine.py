@@ -8,13 +8,20 @@
 3. write in.liggghts and bed.data into the run folder (a continued run: the
    saved state, copied in as resume.restart, instead of bed.data);
 4. run the binary under the watchdog (pycoupling.liggghts.launch), screen
-   output in screen.txt, LIGGGHTS' log in log.liggghts;
+   output in screen.txt, LIGGGHTS' log in log.liggghts; or, with fluid
+   feedback (liggghts.interface), the same deck through LIGGGHTS' shared
+   library in a child process under the same watchdog
+   (pycoupling.liggghts.coupled), which gives the grains the drag of the
+   fluid column between chunks and writes the fluid's series and state;
 5. read flux.txt (fix ave/time) back into scene units, and convert the
    dumps to our VTK snapshots when run.snapshot_interval > 0: units of d and
    t0, scene x along the flow and y up (LIGGGHTS' z), the frame of the
    event-driven engine's snapshots, with a .pvd time series beside them
    (pycoupling.snapshots).  The engine version in the summary is the one the
-   binary printed on its screen output.
+   binary printed on its screen output.  With feedback the fluid's columns
+   join the series and its summary is edmd's (``_fluid_results``); the saved
+   state is then one file that bundles the restart file and the fluid state
+   (``bundle_state``).
 
 A 3D scene (box.dimensions = 3) runs the same way: its deck has the span as
 LIGGGHTS y (pycoupling.liggghts.deck), its initial velocities are
@@ -51,8 +58,7 @@ from ..snapshots import SNAPSHOT_DIR, Snapshot, write_snapshot
 from .deck import (DECK_FILE, DUMP_DIR, FINAL_RESTART_FILE, MAX_TIMESTEP_RATIO, RESUME_FILE,
                    SERIES_FILE, Deck, build_deck, check_scene, chunk_steps, interface,  # noqa: F401
                    shortest_contact_s)
-from .coupled import (DONE_LINE, FLUID_SERIES_FILE, FLUID_STATE_FILE, PLAN_FILE,
-                      write_plan)
+from .coupled import FLUID_SERIES_FILE, FLUID_STATE_FILE, PLAN_FILE, write_plan
 from .launch import LOG_FILE, SCREEN_FILE, Command, LibraryCommand, chunk_filter, watch_run
 from .parse import parse_loop_time, parse_version, read_dump, read_series
 
