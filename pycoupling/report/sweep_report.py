@@ -21,7 +21,11 @@ Order of ``write_report``:
 5. cross-code pairs (same physics and bed, both engines) per point
    -> crosscode.csv: the ratio of the replica means, and the difference
    paired bed by bed;
-6. the studies (accuracy, stability, finite size, grain statistics), the
+6. with flux-law runs whose fluid the grains slow (fluid.feedback), the
+   section 'Fluid feedback' (pycoupling.report.feedback_report): Theta, Q*,
+   tau_f(bed)/tau and the laws beside the published ones -> feedback.csv,
+   feedback_laws.csv;
+7. the studies (accuracy, stability, finite size, grain statistics), the
    figures (analysis.charts), then report.md, written atomically last.
 """
 from __future__ import annotations
@@ -45,6 +49,7 @@ from ..runner import SETTLE_TIME
 from ..sweep import BEDS_DIR
 from ..sweepplan import read_plan
 from .dimensions_report import dimension_section
+from .feedback_report import feedback_section
 from .crosscode_report import crosscode_section
 from .grain_report import grain_section
 from .markdown import fmt, md_table, value_ci
@@ -458,6 +463,9 @@ def write_report(out: str | Path) -> Path:
         lines.append("")
     else:
         lines += ["(no finished runs to fit)", ""]
+    # '## Fluid feedback' (pycoupling.report.feedback_report, feedback.csv,
+    # feedback_laws.csv, figures/feedback_*.png) when flux-law runs have feedback
+    lines += feedback_section(out, sat, points, laws, fig_dir)
     lines += ["## Cross-code validation", "",
               "Both engines at each point, from the very same beds (checked: `same bed` "
               "compares the bed files' hashes). Q edmd and Q LIGGGHTS are the replica means "
