@@ -98,8 +98,9 @@ def profile_chart(profiles: list[dict], fluid_profile: str, path: Path) -> Path:
             h = np.asarray(p["h"], float)
             keep = h > 0 if fluid_profile == "log" else h >= 0
             c = colour[p["u_star"]]
+            runs = f"{p['n_runs']} run" + ("s" if p["n_runs"] != 1 else "")
             ax.plot(np.asarray(p["u"], float)[keep], h[keep], color=c, lw=1.4,
-                    label=f"u* = {p['u_star']:g}, with grains ({p['n_runs']} run{'s' if p['n_runs'] != 1 else ''})")
+                    label=f"u* = {p['u_star']:g}, with grains ({runs})")
             ax.plot(np.asarray(p["u_imposed"], float)[keep], h[keep], color=c, lw=1, ls="--",
                     label=f"u* = {p['u_star']:g}, without grains")
         if fluid_profile == "log":

@@ -127,7 +127,8 @@ def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
         if not len(g) or not np.isfinite(g["rho_p"].astype(float)).any():
             continue
         first = g.iloc[0]
-        s, rho_p, theta = float(first["density_ratio"]), float(first["rho_p"]), float(first["Theta"])
+        s, rho_p = float(first["density_ratio"]), float(first["rho_p"])
+        theta = float(first["Theta"])
         ratio, ratio_err, n_ratio, counted = _ratio_of(g)
         counting = g[(g["state"] == "done") & (g["exclude"].fillna("") == "")]
         balance = counting["balance_max"] if len(counting) else g["balance_max"]
