@@ -48,8 +48,9 @@ def bed_stress_chart(points: pd.DataFrame, owen: pd.DataFrame, path: Path) -> Pa
         for engine, g in sub.groupby("engine"):
             style = _style(engine)
             counted = g["counted"].astype(bool)
-            ax.errorbar(g.loc[counted, "u_star"], g.loc[counted, "ratio"],
-                        yerr=g.loc[counted, "ratio_err"], ls="none", capsize=3, **style)
+            if counted.any():
+                ax.errorbar(g.loc[counted, "u_star"], g.loc[counted, "ratio"],
+                            yerr=g.loc[counted, "ratio_err"], ls="none", capsize=3, **style)
             if (~counted).any():
                 ax.errorbar(g.loc[~counted, "u_star"], g.loc[~counted, "ratio"],
                             yerr=g.loc[~counted, "ratio_err"], ls="none", capsize=3,
@@ -138,8 +139,10 @@ def qstar_chart(points: pd.DataFrame, fits: dict, fluid_profile: str, path: Path
         g = points[points["engine"] == engine]
         g = g[np.isfinite(g["Qstar"].to_numpy(float)) & (g["Qstar"] > 0)]
         used = g["excluded"].fillna("") == ""
-        ax.errorbar(g.loc[used, "Theta"], g.loc[used, "Qstar"], yerr=g.loc[used, "Qstar_err"],
-                    ls="none", capsize=3, **{**style, "label": f"{engine}, with feedback"})
+        if used.any():
+            ax.errorbar(g.loc[used, "Theta"], g.loc[used, "Qstar"],
+                        yerr=g.loc[used, "Qstar_err"], ls="none", capsize=3,
+                        **{**style, "label": f"{engine}, with feedback"})
         if (~used).any():
             ax.errorbar(g.loc[~used, "Theta"], g.loc[~used, "Qstar"],
                         yerr=g.loc[~used, "Qstar_err"], ls="none", capsize=3,
