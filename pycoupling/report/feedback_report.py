@@ -56,8 +56,8 @@ POINT_KEYS = ("engine", "profile", "fluid_profile", "u_star")
 ALPHA_TOLERANCE = 0.25
 #: the profiles chart shows up to this many u* per profile label
 PROFILE_CHART_POINTS = 3
-RUN_COLUMNS = ("feedback", "density_ratio", "rho_p", "tau_drag", "Theta", "ratio",
-               "ratio_err", "balance_max")
+RUN_COLUMNS = ("feedback", "bed_relax", "density_ratio", "rho_p", "tau_drag", "Theta",
+               "ratio", "ratio_err", "balance_max")
 
 
 def _scene(folder: Path):
@@ -78,6 +78,7 @@ def run_table(out: Path, sat: pd.DataFrame) -> pd.DataFrame:
         if scene is not None:
             fl = scene.fluid
             row["feedback"] = str(fl.feedback)
+            row["bed_relax"] = float(scene.bed.relax)
             if fl.profile in ("log", "parabolic"):
                 rel = relations(scene)
                 row.update(density_ratio=float(rel["density_ratio"]), rho_p=float(rel["rho_p"]),
@@ -133,7 +134,8 @@ def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
         counting = g[(g["state"] == "done") & (g["exclude"].fillna("") == "")]
         balance = counting["balance_max"] if len(counting) else g["balance_max"]
         err_fit = p.get("Q_s_err_fit", p["Q_s_err"])
-        row = {**p.to_dict(), "feedback": str(first["feedback"]), "density_ratio": s,
+        row = {**p.to_dict(), "feedback": str(first["feedback"]),
+               "bed_relax": float(first["bed_relax"]), "density_ratio": s,
                "rho_p": rho_p, "Theta": theta,
                "Qstar": float(dimensionless_flux(p["Q_s"], rho_p, s)),
                "Qstar_err": float(dimensionless_flux(p["Q_s_err"], rho_p, s)),
@@ -149,7 +151,7 @@ def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
         else:  # the prefactor a cubic law through this point would have
             row["C_cubic"] = row["Qstar"] / theta ** 3 if theta > 0 else math.nan
         rows.append(row)
-    extra = ["feedback", "density_ratio", "rho_p", "Theta", "Qstar", "Qstar_err",
+    extra = ["feedback", "bed_relax", "density_ratio", "rho_p", "Theta", "Qstar", "Qstar_err",
              "Qstar_err_fit", "ratio", "ratio_err", "n_ratio", "counted", "Theta_f_bed",
              "balance_max", "Qstar_mpm", "Qstar_wong_parker", "C_cubic"]
     return pd.DataFrame(rows, columns=list(points.columns) + [c for c in extra
@@ -209,8 +211,9 @@ def law_table(table: pd.DataFrame, laws: pd.DataFrame | None = None
 
 def with_and_without(table: pd.DataFrame) -> pd.DataFrame:
     """Feedback against imposed fluid at each (engine, fluid profile, u*)
-    that the sweep has both of: Q_s of each (replica means) and their ratio
-    with its error (first order)."""
+    that the sweep has both of: Q_s of each (replica means), their ratio with
+    its error (first order), and each one's bed.relax (how its beds were
+    prepared: 0, as deposited)."""
     fb, im = table[table["feedback"] != "none"], table[table["feedback"] == "none"]
     pairs = fb.merge(im, on=["engine", "fluid_profile", "u_star"], suffixes=("_fb", "_im"))
     rows = []
@@ -221,10 +224,12 @@ def with_and_without(table: pd.DataFrame) -> pd.DataFrame:
         rows.append({"engine": r["engine"], "fluid_profile": r["fluid_profile"],
                      "u_star": r["u_star"], "Q_feedback": q1, "Q_feedback_err": e1,
                      "Q_imposed": q0, "Q_imposed_err": e0, "ratio": ratio, "ratio_err": err,
-                     "ratio_fluid_bed": r["ratio_fb"]})
+                     "ratio_fluid_bed": r["ratio_fb"], "relax_feedback": r["bed_relax_fb"],
+                     "relax_imposed": r["bed_relax_im"]})
     return pd.DataFrame(rows, columns=["engine", "fluid_profile", "u_star", "Q_feedback",
                                        "Q_feedback_err", "Q_imposed", "Q_imposed_err", "ratio",
-                                       "ratio_err", "ratio_fluid_bed"])
+                                       "ratio_err", "ratio_fluid_bed", "relax_feedback",
+                                       "relax_imposed"])
 
 
 def mean_profiles(out: Path, runs: pd.DataFrame, table: pd.DataFrame, label: str) -> list[dict]:
@@ -337,7 +342,9 @@ def feedback_section(out: Path, sat: pd.DataFrame, points: pd.DataFrame,
              "time). Q\\* = q / (rho_p d sqrt((s - 1) g d)) with q the mass flux per unit "
              "width: the project's Q_s (m / t0 per slab one d thick, or divided by the span "
              "in 3D) is q in units of m/(t0 d), so Q\\* = Q_s / (rho_p sqrt(s - 1)) "
-             "(analysis/feedback_laws.py: dimensionless_flux). These are not the sand-in-air "
+             "(analysis/feedback_laws.py: dimensionless_flux). The imposed fluid's points are "
+             "converted alike, with their scenes' `fluid.density_ratio` (which that fluid "
+             "uses for nothing else). These are not the sand-in-air "
              "and sand-in-water numbers of the flux-law charts and `dimensionless.csv`, "
              "which read Q_s as quartz sand in those fluids.",
              "- **The laws**, the power form of the flux laws above (analysis/fits.py: "
@@ -392,13 +399,16 @@ def feedback_section(out: Path, sat: pd.DataFrame, points: pd.DataFrame,
     lines.append("")
     if len(both):
         lines += ["### With and without feedback at the same u*", "",
-                  "The same beds and u*, the fluid slowed by the grains or imposed: "
-                  "Q_feedback / Q_imposed (replica means).", ""]
+                  "The same u* and bed seeds, the fluid slowed by the grains or imposed: "
+                  "Q_feedback / Q_imposed (replica means). `relax`: each one's `bed.relax` "
+                  "(t0 of the flow on edmd before the run; 0: the bed as deposited).", ""]
         lines.append(md_table(both, ["engine", "fluid_profile", "u_star", "Q_feedback",
                                      "Q_feedback_err", "Q_imposed", "Q_imposed_err", "ratio",
-                                     "ratio_err", "ratio_fluid_bed"],
+                                     "ratio_err", "ratio_fluid_bed", "relax_feedback",
+                                     "relax_imposed"],
                               ["engine", "profile", "u*", "Q feedback", "err", "Q imposed",
-                               "err", "ratio", "err", "tau_f(bed)/tau"]))
+                               "err", "ratio", "err", "tau_f(bed)/tau", "relax feedback",
+                               "relax imposed"]))
     lines += ["### Figures", ""]
     for caption, path in figures:
         lines += [f"![{caption}]({path.relative_to(out)})", ""]
