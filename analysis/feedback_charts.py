@@ -192,7 +192,7 @@ def qstar_chart(points: pd.DataFrame, fits: dict, fluid_profile: str, path: Path
         ax.set_xlabel("Theta = tau / ((rho_p - rho_f) g d)")
         ax.set_ylabel("Q* = q / (rho_p d sqrt((s - 1) g d))")
         ax.set_title(f"{engine}, {fluid_profile} profile", fontsize=10)
-        ax.legend(fontsize=6.3, loc="upper left")
+        ax.legend(fontsize=6.3, loc="lower right")
     ref = ("Meyer-Peter & Mueller 1948 and Wong & Parker 2006 (turbulent bedload in water)"
            if fluid_profile == "log" else
            f"dotted: slope {LAMINAR_EXPONENT:g} lines C Theta^3 at C = 10^k, the growth "

@@ -17,6 +17,7 @@ import pandas as pd
 import pytest
 
 from analysis.dimensionless import Fluid, dimensionless_flux as sand_flux
+from analysis.feedback_charts import bed_stress_chart, qstar_chart
 from analysis.feedback_laws import (dimensionless_flux, laminar_cubic_guide, mpm, owen_ratio,
                                     relative_half_width, shields_number, wong_parker)
 from pycoupling.fluid_column import relations
@@ -90,7 +91,7 @@ def test_the_published_laws_at_a_point():
     assert relative_half_width(2.0, 1.5, 2.6) == pytest.approx(0.3, rel=1e-12)
 
 
-def test_the_laws_in_u_star_and_in_theta_on_synthetic_points():
+def test_the_laws_in_u_star_and_in_theta_on_synthetic_points(tmp_path):
     """A laminar law Q = 2 (u* - 2)^3 at six u*, 5 % errors, no noise: the power
     law in u* gives alpha = 3 and u_t = 2, and in Theta (proportional to u* for
     the film) the same alpha and Theta_t = c u_t: the optimiser's tolerance,
@@ -118,6 +119,16 @@ def test_the_laws_in_u_star_and_in_theta_on_synthetic_points():
     assert log["alpha"] == pytest.approx(2.0, rel=1e-3)
     assert abs(log["alpha_Theta"] - 2.0) > 0.1  # Q is not a power of Theta - Theta_t here
     assert fits[("edmd", "par")].ok
+    # the charts' branches that draw fitted laws: Owen's tau_t/tau from u_t with its
+    # band, the law in Theta over the points
+    points = pd.DataFrame(rows).assign(ratio=0.5, ratio_err=0.05, counted=True)
+    owen = laws[["engine", "profile", "fluid_profile", "u_t", "u_t_lo", "u_t_hi"]]
+    pngs = [bed_stress_chart(points, owen, tmp_path / "stress.png")]
+    for profile, fluid in (("par", "parabolic"), ("log", "log")):
+        g = points[points["profile"] == profile].assign(Qstar_err=lambda f: f["Qstar_err_fit"])
+        pngs.append(qstar_chart(g, {"edmd": fits[("edmd", profile)]}, fluid,
+                                tmp_path / f"qstar_{profile}.png", imposed=g.iloc[:2]))
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
 
 
 # -- the shipped sweep ---------------------------------------------------------------
