@@ -4,7 +4,8 @@ pycoupling/report/feedback_report.py).  Numbers only; the charts are in
 analysis/feedback_charts.py.
 
 Units of MODEL.md: lengths in d, times in t0 = sqrt(d/g), masses in the mean
-grain's mass m (g = d = m = 1).  A run with feedback has its own fluid: the
+grain's mass m, that of the grain of the mean diameter (m_i = d_i^3 for sphere
+masses, d_i^2 for disk masses; g = d = m = 1).  A run with feedback has its own fluid: the
 density ratio s = rho_p / rho_f of its scene (fluid.density_ratio), rho_p =
 m / V of its grains (V = pi d^3/6 for sphere masses, pi d^2/4 x 1 d for disk
 masses: pycoupling.fluid_column.particle_density) and the Stokes viscosity of
