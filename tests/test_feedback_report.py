@@ -132,18 +132,9 @@ def test_the_laws_in_u_star_and_in_theta_on_synthetic_points(tmp_path):
 
 
 # -- the shipped sweep ---------------------------------------------------------------
-def test_the_shipped_feedback_sweep_plans_both_engines_as_cross_code_pairs(monkeypatch):
-    """LIGGGHTS refuses feedback today (pycoupling/liggghts/deck.py: check_scene);
-    with that refusal alone lifted, the sweep plans every point on both engines
-    and 3 beds, each bed a pair, one core a run."""
-    import pycoupling.liggghts.engine as lig
-
-    original = lig.check_scene
-
-    def without_the_feedback_refusal(scene):
-        original(scene.replace(**{"fluid.feedback": "none", "fluid.bed_surface": "fixed"}))
-
-    monkeypatch.setattr(lig, "check_scene", without_the_feedback_refusal)
+def test_the_shipped_feedback_sweep_plans_both_engines_as_cross_code_pairs():
+    """The sweep plans every point on both engines (LIGGGHTS with feedback
+    through its library) and 3 beds, each bed a pair, one core a run."""
     runs = plan(load_sweep("feedback"))
     frame = pd.DataFrame([{"engine": r.engine, "profile": r.profile, "u": r.u_star,
                            "seed": r.bed_seed, "feedback": r.scene.fluid.feedback,
