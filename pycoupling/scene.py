@@ -254,10 +254,11 @@ class Fluid:
     density_ratio s = rho_p/rho_f (> 1; 2.65: sediment in water);
     dt_fluid: the profile is solved anew every dt_fluid t0, from the grains'
     stress averaged over the last `window` t0 (a multiple of dt_fluid); both
-    provisional, not yet measured against Q_s; grid_spacing: the largest
-    spacing of the height grid (d); grid_top: its top (d; for the parabolic
-    profile at most delta).  With feedback the fluid follows the bed:
-    bed_surface must be 'measured'.
+    measured against Q_s on replicas, halved and doubled, with no change
+    resolved (docs/results.md, 'Fluid feedback: the fluid's time settings');
+    grid_spacing: the largest spacing of the height grid (d); grid_top: its
+    top (d; for the parabolic profile at most delta).  With feedback the
+    fluid follows the bed: bed_surface must be 'measured'.
     """
     profile: str = "log"
     u_star: float = 0.2
