@@ -191,3 +191,27 @@ def test_a_3d_feedback_run_continued_is_one_long_run_to_the_bit(tmp_path):
     sa, sb = (json.loads((f / "summary.json").read_text()) for f in (one, part))
     assert sb["fluid_feedback"]["profile_end"] == sa["fluid_feedback"]["profile_end"]
     assert sb["fluid_bed_stress_ratio"] == sa["fluid_bed_stress_ratio"]
+
+
+# -- the shipped scenes ------------------------------------------------------------------
+def test_the_shipped_3d_feedback_scenes_are_the_3d_scenes_with_feedback():
+    """saltation-log-3d-feedback and saltation-parabolic-3d-feedback: the grains,
+    box and bed of saltation-log-3d and saltation-parabolic-3d (20 x 10 d, 1,600
+    spheres), at u* = 0.6 and 2.5 (sustained transport with feedback,
+    docs/results.md), feedback on at s = 2.65, the fluid following the bed;
+    all else as the scenes without feedback; edmd runs them."""
+    from pycoupling.edmd.engine import check_scene
+
+    for name, profile, u in (("saltation-log-3d-feedback", "log", 0.6),
+                             ("saltation-parabolic-3d-feedback", "parabolic", 2.5)):
+        s = load_scene(name)
+        base = load_scene(f"saltation-{profile}-3d")
+        assert s.is_3d and (s.width, s.depth, s.bed.n_grains) == (20.0, 10.0, 1600)
+        assert (s.fluid.profile, s.fluid.u_star, s.fluid.feedback) == (profile, u, "momentum")
+        assert s.fluid.density_ratio == 2.65 and s.fluid.bed_surface == "measured"
+        assert (s.fluid.dt_fluid, s.fluid.window) == (0.1, 2.0)
+        same = s.replace(**{"name": base.name, "fluid.u_star": base.fluid.u_star,
+                            "fluid.feedback": "none", "fluid.bed_surface": "fixed"})
+        assert same.canonical_json() == base.canonical_json()
+        check_scene(s)  # fluid updates on drag updates
+        assert column_for(s).area == 200.0
