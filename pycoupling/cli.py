@@ -1,4 +1,4 @@
-"""Command line: pycoupling run | bed | scenes | sweep | report | collide | bench (also
+"""Command line: pycoupling run | bed | scenes | sweep | report | collide | heap | bench (also
 ``python -m pycoupling``), a layer over the Python interface, pycoupling.api.
 
 Exit status: 0 when everything asked for finished; 1 when a run failed (for a
@@ -119,6 +119,29 @@ def _collide(args: argparse.Namespace) -> int:
     return 0
 
 
+def _heap(args: argparse.Namespace) -> int:
+    from .heap import DEFAULT_SEEDS, DEFAULT_T_CONTACTS, heap_study
+
+    try:
+        seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else list(DEFAULT_SEEDS)
+    except ValueError:
+        raise InputError(f"--seeds {args.seeds!r}: expected whole numbers separated by "
+                         "commas, e.g. 1,2,3") from None
+    try:
+        t_contacts = ([float(v) for v in args.t_contact.split(",")] if args.t_contact
+                      else list(DEFAULT_T_CONTACTS))
+    except ValueError:
+        raise InputError(f"--t-contact {args.t_contact!r}: expected numbers separated by "
+                         "commas, e.g. 0.01,0.005,0.0025") from None
+    result = heap_study(args.out, args.scene, seeds, t_contacts, list(args.set or []),
+                        check=not args.no_check, progress=sys.stderr.isatty())
+    m = result["replica_means"]
+    print(f"heap: edmd {m['edmd'][0]:.2f} +- {m['edmd'][1]:.2f} deg, LIGGGHTS hard limit "
+          f"{m['hard_limit'][0]:.2f} +- {m['hard_limit'][1]:.2f} deg over {len(seeds)} beds "
+          f"-> {Path(args.out) / 'heap.md'}")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from .api import publish_report, write_report
 
@@ -202,6 +225,19 @@ def parser() -> argparse.ArgumentParser:
                         help="also copy the report to DOCS/results/NAME.md and its figures to "
                         "DOCS/figures/NAME/ (the project's docs: DOCS = docs)")
     report.set_defaults(func=_report)
+    heap = sub.add_parser("heap", help="the angle of repose of a heap scene on both engines, "
+                          "on replica beds, with LIGGGHTS' hard limit")
+    heap.add_argument("scene", nargs="?", default="heap",
+                      help="a heap scene (default: the shipped 'heap')")
+    heap.add_argument("--out", required=True, help="output folder (runs and heap.md)")
+    heap.add_argument("--seeds", help="bed seeds, comma-separated (default 1,2,3)")
+    heap.add_argument("--t-contact", help="LIGGGHTS contact durations in t0, comma-separated "
+                      "(default 0.01,0.005,0.0025)")
+    heap.add_argument("--set", action="append", metavar="KEY=VALUE",
+                      help="override a scene value of every run by its dotted key")
+    heap.add_argument("--no-check", action="store_true",
+                      help="no time-step check (the longest t_contact at half the step)")
+    heap.set_defaults(func=_heap)
     bench = sub.add_parser("bench", help="speed figures (what make bench runs)")
     bench.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")
     bench.add_argument("--out", default="bench/bench.json", help="JSON file of the figures")

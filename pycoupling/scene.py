@@ -196,7 +196,11 @@ class Bed:
     method 'deposition': sequential geometric deposition (MODEL.md);
     'random': non-overlapping random placement at area_fraction (gas scenes;
     in 3D at volume_fraction, default 0.3);
-    'file': read from `file` (a bed CSV written by pycoupling.bed).
+    'file': read from `file` (a bed CSV written by pycoupling.bed);
+    'column': a granular column on the rough bottom, to collapse into a heap
+    (the heap scenes): n_grains grains deposited as a bed of its own in a
+    periodic box column_width d wide, then set down, centred in x (3D: over
+    the whole span), just above the bottom (pycoupling.bed.column).
 
     relax: t0 of the scene's own flow on the event-driven engine (at its
     default settings, whatever the [edmd] table says) before the run; the
@@ -214,12 +218,13 @@ class Bed:
     volume_fraction: float | None = None
     file: str | None = None
     relax: float = 0.0
+    column_width: float = 10.0
 
     def validate(self) -> None:
         _check(isinstance(self.n_grains, int) and not isinstance(self.n_grains, bool)
                and 1 <= self.n_grains <= 10_000_000, "bed.n_grains", self.n_grains,
                "an integer in [1, 1e7]")
-        _choice("bed.method", self.method, ("deposition", "random", "file"))
+        _choice("bed.method", self.method, ("deposition", "random", "file", "column"))
         _check(isinstance(self.seed, int) and self.seed >= 0, "bed.seed", self.seed,
                "an integer >= 0")
         _check(_is_number(self.area_fraction) and 0.0 < self.area_fraction <= 0.6,
@@ -234,6 +239,7 @@ class Bed:
                    "a path to a bed CSV when bed.method = 'file'")
         _check(_is_number(self.relax) and 0.0 <= self.relax <= 1e4, "bed.relax", self.relax,
                "a number of t0 in [0, 1e4] (0: no relaxation)")
+        _positive("bed.column_width", self.column_width)
 
 
 @dataclass(frozen=True)
@@ -466,7 +472,7 @@ IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
                      ("fluid", "window"): 2.0, ("fluid", "grid_spacing"): 0.05,
                      ("fluid", "grid_top"): 40.0, ("liggghts", "interface"): "auto",
                      ("liggghts", "library"): "libliggghts.so.3",
-                     ("liggghts", "dt_drag"): 0.01}
+                     ("liggghts", "dt_drag"): 0.01, ("bed", "column_width"): 10.0}
 
 
 @dataclass(frozen=True)
@@ -507,6 +513,11 @@ class Scene:
             _check(self.box.gravity > 0, "fluid.feedback", self.fluid.feedback,
                    "'none' when box.gravity = 0 (no bed forms without gravity)")
         self._validate_dimensions()
+        if self.bed.method == "column":
+            _check(self.bed.column_width <= self.width - 2 * self.grains.largest_diameter,
+                   "bed.column_width", self.bed.column_width,
+                   f"at most box.width - 2 largest grains ({self.width:g} - "
+                   f"{2 * self.grains.largest_diameter:g} d): the column stands free")
         # the event-driven cell list needs three cells of a diameter and a contact gap
         _check(self.width >= self.grains.largest_diameter * 4, "box.width", self.width,
                f"at least four times the largest grain ({4 * self.grains.largest_diameter:g} d)")
@@ -786,7 +797,7 @@ BED_SOLID_FRACTION_3D = 0.58
 def grain_count(scene: Scene) -> int:
     """Mobile grains plus the fixed bottom row (3D: layer) of a deposited bed."""
     n = scene.bed.n_grains
-    if scene.bed.method == "deposition" and scene.bottom.enabled:
+    if scene.bed.method in ("deposition", "column") and scene.bottom.enabled:
         if scene.is_3d:
             n += int(scene.width // scene.bottom.diameter) * int(scene.depth
                                                                  // scene.bottom.diameter)

@@ -22,7 +22,7 @@ Layers, from the bottom:
   report       pycoupling.report: from plan.json and the run folders
   tools        the Python interface (api), the command line over it, python -m
                pycoupling, the benchmarks, the binary impacts of `pycoupling
-               collide` (impacts)
+               collide` (impacts), the heap study of `pycoupling heap` (heap)
 
 The one reference up: the package's __init__ exports the names of
 pycoupling.api (and of errors) by name, imported when first used, which the
@@ -51,7 +51,8 @@ LAYERS = [
                "pycoupling.sweepplan", "pycoupling.sweep")),
     ("report", ("pycoupling.report",)),
     ("tools", ("pycoupling.api", "pycoupling.cli", "pycoupling.__main__", "pycoupling.bench",
-               "pycoupling.liggghts.bench", "pycoupling.impacts", "pycoupling.bench3d")),
+               "pycoupling.liggghts.bench", "pycoupling.impacts", "pycoupling.bench3d",
+               "pycoupling.heap")),
 ]
 PURE_ESTIMATORS = ("analysis.stats", "analysis.saturation", "analysis.exhaustion")
 

@@ -8,9 +8,10 @@ from the same bed: the event-driven engine directly, LIGGGHTS through
 The modules:
 
     grains     the ``Bed`` arrays, the diameters drawn for a scene
-    build      ``build_bed``: a scene's bed by bed.method (file, random, deposition)
+    build      ``build_bed``: a scene's bed by bed.method (file, random, deposition, column)
     deposit2d  the 2D bottom row and sequential deposition of disks
     deposit3d  the 3D bottom layer and sequential deposition of spheres
+    column     a column of grains on the bottom, to collapse into a heap
     gas        random placement without overlap (a gas), 2D and 3D
     cost       the deposition's estimated wall time, and its refusal
     checks     overlapping grains; whether a bed fits a scene (check_bed)

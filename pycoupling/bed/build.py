@@ -1,6 +1,6 @@
 """The initial grains of a scene, by bed.method: read from a bed file, a
-random gas, or deposited onto the rough bottom (2D: pycoupling.bed.deposit2d;
-3D: pycoupling.bed.deposit3d).
+random gas, deposited onto the rough bottom (2D: pycoupling.bed.deposit2d;
+3D: pycoupling.bed.deposit3d), or a column on it (pycoupling.bed.column).
 
 In 3D the bottom is a rough layer of fixed spheres and the grains fall at a
 random (x, z) until three grains hold them; a 3D gas is placed at random in a
@@ -13,6 +13,7 @@ import numpy as np
 
 from ..scene import Scene, SceneError
 from . import deposit3d
+from .column import column_bed
 from .checks import check_bed
 from .cost import check_deposition_time
 from .deposit2d import bottom_row, deposit
@@ -31,6 +32,9 @@ def build_bed(scene: Scene, progress: bool = False) -> Bed:
         check_bed(bed, scene, scene.bed.file)
         return bed
     d = sample_diameters(scene, scene.bed.n_grains, rng)
+    if scene.bed.method == "column":
+        _require_bottom(scene)
+        return column_bed(scene, d, rng)
     if scene.is_3d:
         return _build_bed_3d(scene, d, rng)
     if scene.bed.method == "random":
@@ -50,7 +54,7 @@ def build_bed(scene: Scene, progress: bool = False) -> Bed:
 def _require_bottom(scene: Scene) -> None:
     if not scene.bottom.enabled:
         raise SceneError("bottom.enabled = false is not allowed with bed.method = "
-                         "'deposition': grains are deposited onto the fixed bottom row")
+                         f"{scene.bed.method!r}: the grains rest on the fixed bottom row")
 
 
 def _build_bed_3d(scene: Scene, d: np.ndarray, rng: np.random.Generator) -> Bed:
