@@ -46,12 +46,14 @@ MIN_FLANK_BINS = 3
 
 @dataclass(frozen=True)
 class Flank:
-    """One flank's fit: angle and error (degrees), slope b and its error, the
-    number of bins fitted, and their distance range from the peak (d)."""
+    """One flank's fit h = intercept + slope s: angle and error (degrees), the
+    slope b and its error, the intercept (d), the number of bins fitted, and
+    their distance range from the peak (d)."""
     angle: float
     error: float
     slope: float
     slope_error: float
+    intercept: float
     n: int
     s_min: float
     s_max: float
@@ -122,7 +124,7 @@ def _fit_flank(s: np.ndarray, h: np.ndarray) -> Flank:
     se_b = math.sqrt(float(resid @ resid) / (n - 2) / sxx) if n > 2 else math.inf
     angle = math.degrees(math.atan(-b))
     error = math.degrees(se_b / (1.0 + b * b))
-    return Flank(angle, error, b, se_b, n, float(s.min()), float(s.max()))
+    return Flank(angle, error, b, se_b, float(hm - b * sm), n, float(s.min()), float(s.max()))
 
 
 def heap_angle(x, y, diameter, width: float, base: float = 0.0, *,

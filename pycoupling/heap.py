@@ -18,8 +18,9 @@ LIGGGHTS angles to t_contact -> 0 with the hard_limit study's own estimator
 (analysis.hard_limit.extrapolate_hard_limit, the angle's fit error as the
 weights' error).  Finished runs are kept and reused (a study stopped half-way
 goes on where it was).  It writes OUT/heap.csv (one row per run), OUT/heap.json
-(the rows, the per-bed hard limits and the replica means) and OUT/heap.md (the
-table of docs/results.md, 'Angle of repose: the heap scene').
+(the rows, the per-bed hard limits and the replica means), OUT/heap.md (the
+table of docs/results.md, 'Angle of repose: the heap scene') and OUT/heap.png
+(the first bed's heaps, their surfaces and fitted flanks).
 
 Settled: the run's kinetic energy per mobile grain stays below SETTLED_KE (m g d)
 over its last SETTLE_WINDOW t0, and the angle ``drift`` between the last snapshot
@@ -36,6 +37,7 @@ import pandas as pd
 
 from analysis.hard_limit import extrapolate_hard_limit
 from analysis.heap import heap_angle, replica_mean
+from analysis.heap_charts import heap_chart
 
 from .results import read_timeseries, run_state, write_atomic
 from .runner import run_scene
@@ -131,7 +133,19 @@ def heap_study(out: str | Path, scene_source: str | Path = "heap",
     result["scene"] = base.to_dict()
     write_atomic(out / "heap.json", json.dumps(result, indent=1, default=_json))
     write_atomic(out / "heap.md", markdown(result))
+    first = table[(table["seed"] == seeds[0]) & ((table["engine"] == "edmd") | np.isclose(
+        table["timestep_fraction"], base.liggghts.timestep_fraction))]
+    heap_chart([_panel(Path(f), base, label) for f, label in zip(first["folder"], first["label"])],
+               out / "heap.png", f"{base.name}, bed seed {seeds[0]}: the heaps at rest")
     return result
+
+
+def _panel(folder: Path, scene: Scene, label: str) -> dict:
+    snap = read_snapshots(folder)[-1]
+    f = np.asarray(snap.fixed, bool)
+    return {"label": label, "width": scene.width,
+            "result": snapshot_angle(snap, scene.width, scene.depth if scene.is_3d else None),
+            "grains": (snap.x[~f], snap.y[~f], snap.diameter[~f])}
 
 
 def _json(value):
