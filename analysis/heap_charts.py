@@ -14,7 +14,9 @@ def heap_chart(panels: list, path: Path, title: str = "") -> Path:
     panels: dicts with label, result (an analysis.heap.HeapAngle) and
     optional grains (x, y, diameter, drawn as disks, x in the box's frame)
     and width (the box's, to centre the heap)."""
-    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 2.4 * max(1, len(panels))),
+    reach = max((max(p["result"].left.s_max, p["result"].right.s_max) for p in panels),
+                default=10.0) + 12.0
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 1.9 * max(1, len(panels)) + 0.4),
                              squeeze=False, sharex=True)
     for ax, p in zip(axes[:, 0], panels):
         r = p["result"]
@@ -36,7 +38,8 @@ def heap_chart(panels: list, path: Path, title: str = "") -> Path:
                     lw=2, label=f"{'left' if sign < 0 else 'right'} {flank.angle:.1f} ± "
                                 f"{flank.error:.1f}°")
         ax.set_aspect("equal")
-        ax.set_ylim(-1.0, r.height * 1.4 + 1.0)
+        ax.set_xlim(max(0.0, 0.5 * width - reach), min(width, 0.5 * width + reach))
+        ax.set_ylim(-1.0, r.height * 1.5 + 1.0)
         ax.set_ylabel("height / d")
         ax.set_title(f"{p['label']}: {r.angle:.1f} ± {r.error:.1f}°", fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
