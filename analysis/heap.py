@@ -163,12 +163,18 @@ def heap_angle(x, y, diameter, width: float, base: float = 0.0, *,
                      float(centres[peak]), float(base), centres, h)
 
 
-def replica_mean(values) -> tuple[float, float]:
-    """Mean of the replicas' angles and its standard error from their scatter
-    (sample standard deviation / sqrt(n); NaN for one replica)."""
+def replica_mean(values, errors=None) -> tuple[float, float]:
+    """Mean of the replicas' angles and its error: the standard error from
+    their scatter (sample standard deviation / sqrt(n)), or, with their own
+    errors given, the larger of that and sqrt(sum err_i^2) / n (three
+    replicas give a scatter that is itself uncertain by about half; a mean
+    is not known better than its parts say).  NaN error for one replica
+    without errors."""
     v = np.asarray(values, float)
     if len(v) == 0:
         return math.nan, math.nan
-    if len(v) == 1:
-        return float(v[0]), math.nan
-    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v)))
+    scatter = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
+    if errors is None:
+        return float(v.mean()), scatter
+    own = float(np.sqrt(np.sum(np.asarray(errors, float) ** 2)) / len(v))
+    return float(v.mean()), own if math.isnan(scatter) else max(scatter, own)

@@ -134,7 +134,8 @@ def _heap(args: argparse.Namespace) -> int:
         raise InputError(f"--t-contact {args.t_contact!r}: expected numbers separated by "
                          "commas, e.g. 0.01,0.005,0.0025") from None
     result = heap_study(args.out, args.scene, seeds, t_contacts, list(args.set or []),
-                        check=not args.no_check, progress=sys.stderr.isatty())
+                        check=not args.no_check, matched=not args.no_matched,
+                        progress=sys.stderr.isatty())
     m = result["replica_means"]
     print(f"heap: edmd {m['edmd'][0]:.2f} +- {m['edmd'][1]:.2f} deg, LIGGGHTS hard limit "
           f"{m['hard_limit'][0]:.2f} +- {m['hard_limit'][1]:.2f} deg over {len(seeds)} beds "
@@ -237,6 +238,8 @@ def parser() -> argparse.ArgumentParser:
                       help="override a scene value of every run by its dotted key")
     heap.add_argument("--no-check", action="store_true",
                       help="no time-step check (the longest t_contact at half the step)")
+    heap.add_argument("--no-matched", action="store_true",
+                      help="no edmd run with edmd.match = 'liggghts'")
     heap.set_defaults(func=_heap)
     bench = sub.add_parser("bench", help="speed figures (what make bench runs)")
     bench.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")

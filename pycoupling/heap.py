@@ -4,6 +4,10 @@ both engines, on replica beds, with LIGGGHTS extrapolated to its hard limit.
 For each bed (bed.seed in `seeds`) it runs, in OUT/seed-S/:
   edmd/                  the scene on the event-driven engine, which builds the
                          bed (bed.csv: the column, bed.method = 'column');
+  edmd-matched/          with `matched`: edmd from that bed with edmd.match =
+                         'liggghts' (Walton's rule fitted to LIGGGHTS' binary
+                         impacts, pycoupling/matches/liggghts.toml), the collision
+                         rule that the reference is judged with (issue 22);
   liggghts-T/            the scene on LIGGGHTS from that bed.csv, at each
                          liggghts.t_contact = T of `t_contacts` (at the scene's
                          liggghts.timestep_fraction);
@@ -99,7 +103,7 @@ def _run(scene: Scene, engine: str, folder: Path, bed: Path | None, progress: bo
 def heap_study(out: str | Path, scene_source: str | Path = "heap",
                seeds=DEFAULT_SEEDS, t_contacts=DEFAULT_T_CONTACTS,
                overrides: list[str] | None = None, check: bool = True,
-               progress: bool = False) -> dict:
+               matched: bool = True, progress: bool = False) -> dict:
     """Run and measure the heap study into `out` (module notes); returns what
     heap.json holds.  overrides: --set strings applied to every run."""
     out = Path(out)
@@ -115,6 +119,13 @@ def heap_study(out: str | Path, scene_source: str | Path = "heap",
         rows.append({"seed": seed, "engine": "edmd", "label": "edmd smooth",
                      "t_contact": math.nan, "timestep_fraction": math.nan, "folder": str(edmd),
                      **info, **measure_heap(edmd, scene)})
+        if matched:
+            twin = scene.replace(**{"edmd.match": "liggghts"})
+            info = _run(twin, "edmd", folder / "edmd-matched", edmd / "bed.csv", progress)
+            rows.append({"seed": seed, "engine": "edmd", "label": "edmd smooth, matched",
+                         "t_contact": math.nan, "timestep_fraction": math.nan,
+                         "folder": str(folder / "edmd-matched"), **info,
+                         **measure_heap(folder / "edmd-matched", twin)})
         fraction = scene.liggghts.timestep_fraction
         runs = [(t, fraction, f"liggghts-{t:g}") for t in t_contacts]
         if check:
@@ -133,7 +144,7 @@ def heap_study(out: str | Path, scene_source: str | Path = "heap",
     result["scene"] = base.to_dict()
     write_atomic(out / "heap.json", json.dumps(result, indent=1, default=_json))
     write_atomic(out / "heap.md", markdown(result))
-    first = table[(table["seed"] == seeds[0]) & ((table["engine"] == "edmd") | np.isclose(
+    first = table[(table["seed"] == seeds[0]) & ((table["label"] == "edmd smooth") | np.isclose(
         table["timestep_fraction"], base.liggghts.timestep_fraction))]
     heap_chart([_panel(Path(f), base, label) for f, label in zip(first["folder"], first["label"])],
                out / "heap.png", f"{base.name}, bed seed {seeds[0]}: the heaps at rest")
@@ -161,22 +172,35 @@ def summarise(table: pd.DataFrame, fraction: float) -> dict:
     step) and their hard limit; over the beds: the replica means."""
     beds = []
     for seed, g in table.groupby("seed", sort=True):
-        e = g[g["engine"] == "edmd"].iloc[0]
+        e = g[g["label"] == "edmd smooth"].iloc[0]
+        em = g[g["label"] == "edmd smooth, matched"]
         lig = g[(g["engine"] == "liggghts") & np.isclose(g["timestep_fraction"], fraction)]
         limit = extrapolate_hard_limit(lig["t_contact"], lig["angle_deg"], lig["angle_err_deg"])
         check = g[(g["engine"] == "liggghts") & ~np.isclose(g["timestep_fraction"], fraction)]
         beds.append({"seed": int(seed), "edmd": float(e["angle_deg"]),
                      "edmd_err": float(e["angle_err_deg"]),
+                     "edmd_matched": [float(em["angle_deg"].iloc[0]),
+                                      float(em["angle_err_deg"].iloc[0])] if len(em) else None,
                      "liggghts": {f"{t:g}": [float(a), float(s)] for t, a, s in
                                   zip(lig["t_contact"], lig["angle_deg"], lig["angle_err_deg"])},
                      "check": {f"{t:g}, dt = {f:g} t_contact": [float(a), float(s)] for t, f, a, s
                                in zip(check["t_contact"], check["timestep_fraction"],
                                       check["angle_deg"], check["angle_err_deg"])},
                      "hard_limit": limit.as_dict(), "all_settled": bool(g["settled"].all())})
-    means = {"edmd": replica_mean([b["edmd"] for b in beds]),
-             "hard_limit": replica_mean([b["hard_limit"]["Q_s_hard"] for b in beds])}
+        b = beds[-1]
+        b["edmd_pm"] = [b["edmd"], b["edmd_err"]]
+        b["hard_limit_pm"] = [limit.value, limit.error]
+        # the paired difference on this bed: the hard limit above smooth edmd
+        b["difference"] = [limit.value - b["edmd"], math.hypot(limit.error, b["edmd_err"])]
+    def mean(key, sub=None):
+        got = [b[key] if sub is None else b[key].get(sub) for b in beds]
+        got = [g for g in got if g is not None]
+        return replica_mean([g[0] for g in got], [g[1] for g in got])
+    means = {"edmd": mean("edmd_pm"), "edmd matched": mean("edmd_matched"),
+             "hard_limit": mean("hard_limit_pm"),
+             "hard_limit - edmd": mean("difference")}
     for t in beds[0]["liggghts"] if beds else []:
-        means[f"liggghts {t}"] = replica_mean([b["liggghts"][t][0] for b in beds])
+        means[f"liggghts {t}"] = mean("liggghts", t)
     return {"beds": beds, "replica_means": means, "rows": table.to_dict("records"),
             "settled_ke": SETTLED_KE, "settle_window": SETTLE_WINDOW}
 
@@ -186,7 +210,9 @@ def markdown(result: dict) -> str:
     with their standard error from the bed-to-bed scatter."""
     beds = result["beds"]
     ts = list(beds[0]["liggghts"]) if beds else []
-    head = (["bed seed", "edmd smooth"] + [f"LIGGGHTS t_c = {t}" for t in ts]
+    matched = bool(beds) and all(b["edmd_matched"] is not None for b in beds)
+    head = (["bed seed", "edmd smooth"] + (["edmd smooth, matched"] if matched else [])
+            + [f"LIGGGHTS t_c = {t}" for t in ts]
             + ["LIGGGHTS hard limit", "time-step check", "settled"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
@@ -195,15 +221,24 @@ def markdown(result: dict) -> str:
     for b in beds:
         hl = b["hard_limit"]
         cells = ([str(b["seed"]), pm(b["edmd"], b["edmd_err"])]
+                 + ([pm(*b["edmd_matched"])] if matched else [])
                  + [pm(*b["liggghts"][t]) for t in ts]
                  + [pm(hl["Q_s_hard"], hl["Q_s_hard_err"]),
                     "; ".join(f"{pm(*v)} ({k})" for k, v in b["check"].items()) or "-",
                     "yes" if b["all_settled"] else "no"])
         lines.append("| " + " | ".join(cells) + " |")
     m = result["replica_means"]
-    cells = (["mean ± s.e. over beds", pm(*m["edmd"])] + [pm(*m[f"liggghts {t}"]) for t in ts]
+    cells = (["mean ± s.e. over beds", pm(*m["edmd"])]
+             + ([pm(*m["edmd matched"])] if matched else [])
+             + [pm(*m[f"liggghts {t}"]) for t in ts]
              + [pm(*m["hard_limit"]), "", ""])
     lines.append("| " + " | ".join(cells) + " |")
+    d = m["hard_limit - edmd"]
+    lines += ["", f"LIGGGHTS' hard limit minus smooth edmd, bed by bed: "
+              + ", ".join(f"{b['difference'][0]:.1f} ± {b['difference'][1]:.1f}" for b in beds)
+              + f"; mean {d[0]:.1f} ± {d[1]:.1f} degrees."]
     return ("Angle of repose (degrees) of the heap scene, each run's fit error "
-            "(analysis.heap); LIGGGHTS' hard limit per bed by analysis.hard_limit.\n\n"
+            "(analysis.heap); LIGGGHTS' hard limit per bed by analysis.hard_limit; the means' "
+            "errors: the larger of the bed-to-bed standard error and the runs' own errors "
+            "combined (analysis.heap.replica_mean).\n\n"
             + "\n".join(lines) + "\n")

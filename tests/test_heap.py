@@ -110,6 +110,10 @@ def test_no_heap_is_refused():
 def test_replica_mean():
     assert replica_mean([10.0, 12.0, 14.0]) == pytest.approx((12.0, 2.0 / math.sqrt(3)))
     assert math.isnan(replica_mean([3.0])[1])
+    # with the replicas' own errors: the larger of the scatter and what they say
+    assert replica_mean([10.0, 12.0, 14.0], [3.0, 3.0, 3.0])[1] == pytest.approx(math.sqrt(3.0))
+    assert replica_mean([10.0, 12.0, 14.0], [0.1, 0.1, 0.1])[1] == pytest.approx(2 / math.sqrt(3))
+    assert replica_mean([3.0], [0.5]) == (3.0, 0.5)
 
 
 # -- the column bed and the scene ------------------------------------------------------
