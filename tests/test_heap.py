@@ -192,13 +192,13 @@ def test_the_heap_study_on_both_engines(tmp_path):
     from pycoupling.bed import read_bed
     from pycoupling.heap import heap_study
 
-    result = heap_study(tmp_path, "heap", [1], [0.02, 0.01, 0.005],
-                        TINY + ["run.duration=12", "run.snapshot_interval=6"], check=False)
+    result = heap_study(tmp_path, "heap", [1], [0.02, 0.01, 0.005], TINY, check=False)
     edmd_bed = read_bed(tmp_path / "seed-1" / "edmd" / "bed.csv")
     for t in ("0.02", "0.01", "0.005"):
         bed = read_bed(tmp_path / "seed-1" / f"liggghts-{t}" / "bed.csv")
         assert np.array_equal(bed.x, edmd_bed.x) and np.array_equal(bed.y, edmd_bed.y)
     bed1 = result["beds"][0]
+    assert bed1["all_settled"] and bed1["edmd_matched"] is not None
     assert set(bed1["liggghts"]) == {"0.02", "0.01", "0.005"}
     hl = bed1["hard_limit"]
     assert math.isfinite(hl["Q_s_hard"]) and hl["degree"] == 1
