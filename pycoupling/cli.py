@@ -133,8 +133,15 @@ def _heap(args: argparse.Namespace) -> int:
     except ValueError:
         raise InputError(f"--t-contact {args.t_contact!r}: expected numbers separated by "
                          "commas, e.g. 0.01,0.005,0.0025") from None
+    variants: dict[str, list[str]] = {}
+    for text in args.edmd or []:
+        name, sep, sets = text.partition(":")
+        if not sep or not name or not sets or not name.replace("-", "").replace("_", "").isalnum():
+            raise InputError(f"--edmd {text!r}: expected NAME:KEY=VALUE[,KEY=VALUE...], e.g. "
+                             "frictional:edmd.contacts=frictional")
+        variants[name] = sets.split(",")
     result = heap_study(args.out, args.scene, seeds, t_contacts, list(args.set or []),
-                        check=not args.no_check, matched=not args.no_matched,
+                        check=not args.no_check, matched=not args.no_matched, variants=variants,
                         progress=sys.stderr.isatty())
     m = result["replica_means"]
     print(f"heap: edmd {m['edmd'][0]:.2f} +- {m['edmd'][1]:.2f} deg, LIGGGHTS hard limit "
@@ -240,6 +247,9 @@ def parser() -> argparse.ArgumentParser:
                       help="no time-step check (the longest t_contact at half the step)")
     heap.add_argument("--no-matched", action="store_true",
                       help="no edmd run with edmd.match = 'liggghts'")
+    heap.add_argument("--edmd", action="append", metavar="NAME:KEY=VALUE[,KEY=VALUE]",
+                      help="an edmd variant on the same beds, in OUT/seed-S/edmd-NAME, e.g. "
+                      "frictional:edmd.contacts=frictional")
     heap.set_defaults(func=_heap)
     bench = sub.add_parser("bench", help="speed figures (what make bench runs)")
     bench.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")

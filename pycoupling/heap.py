@@ -8,6 +8,9 @@ For each bed (bed.seed in `seeds`) it runs, in OUT/seed-S/:
                          'liggghts' (Walton's rule fitted to LIGGGHTS' binary
                          impacts, pycoupling/matches/liggghts.toml), the collision
                          rule that the reference is judged with (issue 22);
+  edmd-NAME/             each edmd variant NAME of `variants` ({NAME: [--set
+                         strings]}, e.g. {"frictional": ["edmd.contacts=frictional"]}):
+                         edmd from that bed with those settings;
   liggghts-T/            the scene on LIGGGHTS from that bed.csv, at each
                          liggghts.t_contact = T of `t_contacts` (at the scene's
                          liggghts.timestep_fraction);
@@ -43,9 +46,10 @@ from analysis.hard_limit import extrapolate_hard_limit
 from analysis.heap import heap_angle, replica_mean
 from analysis.heap_charts import heap_chart
 
+from .errors import InputError
 from .results import read_timeseries, run_state, write_atomic
 from .runner import run_scene
-from .scene import Scene, load_scene
+from .scene import Scene, load_scene, parse_override, scene_from_dict
 from .snapshots import read_snapshots
 
 #: kinetic energy per mobile grain (m g d) below which a heap counts as at rest:
@@ -94,16 +98,26 @@ def measure_heap(folder: Path, scene: Scene) -> dict:
 
 
 def _run(scene: Scene, engine: str, folder: Path, bed: Path | None, progress: bool) -> dict:
-    if run_state(folder) != "done":
+    """Run `scene` into `folder` unless a finished run of the same scene is
+    there; InputError for a finished run of another scene (another --out, or
+    a variant of its own name, is the way to measure other settings)."""
+    if run_state(folder) == "done":
+        summary = json.loads((folder / "summary.json").read_text())
+        if scene_from_dict(summary["scene"]).digest() != scene.digest():
+            raise InputError(f"{folder} holds a finished run of another scene than this "
+                             "study's: give the study another --out, or the edmd settings "
+                             "as a variant (--edmd NAME:KEY=VALUE)")
+    else:
         run_scene(scene, engine, folder, progress, bed_file=bed)
-    summary = json.loads((folder / "summary.json").read_text())
+        summary = json.loads((folder / "summary.json").read_text())
     return {"wall_time_s": summary.get("wall_time_s")}
 
 
 def heap_study(out: str | Path, scene_source: str | Path = "heap",
                seeds=DEFAULT_SEEDS, t_contacts=DEFAULT_T_CONTACTS,
                overrides: list[str] | None = None, check: bool = True,
-               matched: bool = True, progress: bool = False) -> dict:
+               matched: bool = True, variants: dict | None = None,
+               progress: bool = False) -> dict:
     """Run and measure the heap study into `out` (module notes); returns what
     heap.json holds.  overrides: --set strings applied to every run."""
     out = Path(out)
@@ -119,13 +133,17 @@ def heap_study(out: str | Path, scene_source: str | Path = "heap",
         rows.append({"seed": seed, "engine": "edmd", "label": "edmd smooth",
                      "t_contact": math.nan, "timestep_fraction": math.nan, "folder": str(edmd),
                      **info, **measure_heap(edmd, scene)})
-        if matched:
-            twin = scene.replace(**{"edmd.match": "liggghts"})
-            info = _run(twin, "edmd", folder / "edmd-matched", edmd / "bed.csv", progress)
-            rows.append({"seed": seed, "engine": "edmd", "label": "edmd smooth, matched",
+        twins = ([("edmd smooth, matched", "edmd-matched", {"edmd.match": "liggghts"})]
+                 if matched else [])
+        twins += [(f"edmd {name}", f"edmd-{name}", dict(parse_override(o) for o in sets))
+                  for name, sets in (variants or {}).items()]
+        for label, name, settings in twins:
+            twin = scene.replace(**settings)
+            info = _run(twin, "edmd", folder / name, edmd / "bed.csv", progress)
+            rows.append({"seed": seed, "engine": "edmd", "label": label,
                          "t_contact": math.nan, "timestep_fraction": math.nan,
-                         "folder": str(folder / "edmd-matched"), **info,
-                         **measure_heap(folder / "edmd-matched", twin)})
+                         "folder": str(folder / name), **info,
+                         **measure_heap(folder / name, twin)})
         fraction = scene.liggghts.timestep_fraction
         runs = [(t, fraction, f"liggghts-{t:g}") for t in t_contacts]
         if check:
@@ -186,6 +204,9 @@ def summarise(table: pd.DataFrame, fraction: float) -> dict:
                      "check": {f"{t:g}, dt = {f:g} t_contact": [float(a), float(s)] for t, f, a, s
                                in zip(check["t_contact"], check["timestep_fraction"],
                                       check["angle_deg"], check["angle_err_deg"])},
+                     "variants": {str(r["label"]): [float(r["angle_deg"]), float(r["angle_err_deg"])]
+                                  for _, r in g.iterrows() if r["engine"] == "edmd" and
+                                  r["label"] not in ("edmd smooth", "edmd smooth, matched")},
                      "hard_limit": limit.as_dict(), "all_settled": bool(g["settled"].all())})
         b = beds[-1]
         b["edmd_pm"] = [b["edmd"], b["edmd_err"]]
@@ -201,6 +222,8 @@ def summarise(table: pd.DataFrame, fraction: float) -> dict:
              "hard_limit - edmd": mean("difference")}
     for t in beds[0]["liggghts"] if beds else []:
         means[f"liggghts {t}"] = mean("liggghts", t)
+    for label in beds[0]["variants"] if beds else []:
+        means[label] = mean("variants", label)
     return {"beds": beds, "replica_means": means, "rows": table.to_dict("records"),
             "settled_ke": SETTLED_KE, "settle_window": SETTLE_WINDOW}
 
@@ -211,8 +234,9 @@ def markdown(result: dict) -> str:
     beds = result["beds"]
     ts = list(beds[0]["liggghts"]) if beds else []
     matched = bool(beds) and all(b["edmd_matched"] is not None for b in beds)
+    variants = list(beds[0]["variants"]) if beds else []
     head = (["bed seed", "edmd smooth"] + (["edmd smooth, matched"] if matched else [])
-            + [f"LIGGGHTS t_c = {t}" for t in ts]
+            + variants + [f"LIGGGHTS t_c = {t}" for t in ts]
             + ["LIGGGHTS hard limit", "time-step check", "settled"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
@@ -222,6 +246,7 @@ def markdown(result: dict) -> str:
         hl = b["hard_limit"]
         cells = ([str(b["seed"]), pm(b["edmd"], b["edmd_err"])]
                  + ([pm(*b["edmd_matched"])] if matched else [])
+                 + [pm(*b["variants"][v]) for v in variants]
                  + [pm(*b["liggghts"][t]) for t in ts]
                  + [pm(hl["Q_s_hard"], hl["Q_s_hard_err"]),
                     "; ".join(f"{pm(*v)} ({k})" for k, v in b["check"].items()) or "-",
@@ -230,6 +255,7 @@ def markdown(result: dict) -> str:
     m = result["replica_means"]
     cells = (["mean ± s.e. over beds", pm(*m["edmd"])]
              + ([pm(*m["edmd matched"])] if matched else [])
+             + [pm(*m[v]) for v in variants]
              + [pm(*m[f"liggghts {t}"]) for t in ts]
              + [pm(*m["hard_limit"]), "", ""])
     lines.append("| " + " | ".join(cells) + " |")

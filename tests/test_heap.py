@@ -179,10 +179,25 @@ def test_a_tiny_heap_settles_on_edmd(tmp_path):
     assert 3.0 < m["angle_deg"] < 45.0 and m["height"] > 2.0
 
 
+def test_a_finished_run_of_another_scene_is_not_reused(tmp_path):
+    """The study reuses the runs in its folder only when they are its own."""
+    from pycoupling.errors import InputError
+    from pycoupling.heap import _run
+
+    scene = load_scene("heap", TINY + ["run.duration=2", "run.snapshot_interval=1"])
+    first = _run(scene, "edmd", tmp_path / "edmd", None, False)
+    assert _run(scene, "edmd", tmp_path / "edmd", None, False) == first  # reused
+    with pytest.raises(InputError, match="another scene"):
+        _run(scene.replace(**{"edmd.sleep_velocity": 0.01}), "edmd", tmp_path / "edmd", None,
+             False)
+
+
 def test_bad_heap_options_are_refused(tmp_path, capsys):
     assert main(["heap", "--out", str(tmp_path), "--seeds", "one"]) == 2
     assert "--seeds" in capsys.readouterr().err
     assert main(["heap", "--out", str(tmp_path), "--t-contact", "short"]) == 2
+    assert main(["heap", "--out", str(tmp_path), "--edmd", "frictional"]) == 2
+    assert "--edmd" in capsys.readouterr().err
 
 
 @pytest.mark.liggghts
@@ -192,14 +207,18 @@ def test_the_heap_study_on_both_engines(tmp_path):
     from pycoupling.bed import read_bed
     from pycoupling.heap import heap_study
 
-    result = heap_study(tmp_path, "heap", [1], [0.02, 0.01, 0.005], TINY, check=False)
+    result = heap_study(tmp_path, "heap", [1], [0.02, 0.01, 0.005], TINY, check=False,
+                        variants={"slow": ["edmd.sleep_velocity=0.01"]})
     edmd_bed = read_bed(tmp_path / "seed-1" / "edmd" / "bed.csv")
     for t in ("0.02", "0.01", "0.005"):
         bed = read_bed(tmp_path / "seed-1" / f"liggghts-{t}" / "bed.csv")
         assert np.array_equal(bed.x, edmd_bed.x) and np.array_equal(bed.y, edmd_bed.y)
     bed1 = result["beds"][0]
     assert bed1["all_settled"] and bed1["edmd_matched"] is not None
+    assert set(bed1["variants"]) == {"edmd slow"}
+    assert read_bed(tmp_path / "seed-1" / "edmd-slow" / "bed.csv").x.tolist() == edmd_bed.x.tolist()
     assert set(bed1["liggghts"]) == {"0.02", "0.01", "0.005"}
     hl = bed1["hard_limit"]
     assert math.isfinite(hl["Q_s_hard"]) and hl["degree"] == 1
-    assert (tmp_path / "heap.md").read_text().count("\n|") >= 3
+    text = (tmp_path / "heap.md").read_text()
+    assert text.count("\n|") >= 3 and "edmd slow" in text
