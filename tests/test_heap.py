@@ -224,3 +224,13 @@ def test_the_heap_study_on_both_engines(tmp_path):
     assert math.isfinite(hl["Q_s_hard"]) and hl["degree"] == 1
     text = (tmp_path / "heap.md").read_text()
     assert text.count("\n|") >= 3 and "edmd slow" in text
+
+
+def test_a_column_too_long_to_deposit_is_refused():
+    from pycoupling.bed import check_deposition_time
+    from pycoupling.scene import ResourceError
+
+    check_deposition_time(load_scene("heap"))  # 300 grains: well inside the budget
+    with pytest.raises(ResourceError, match="depositing"):
+        check_deposition_time(load_scene("heap", {"bed.n_grains": 2_000_000,
+                                                  "run.wall_time_limit": 60.0}))

@@ -21,16 +21,18 @@ DEPOSITION_3D_S_PER_COLUMN_PAIR = 7e-7
 
 
 def deposition_seconds(scene: Scene) -> float:
-    """Estimated wall time of the scene's sequential deposition (0 for other
-    bed methods): DEPOSITION_S_PER_GRAIN n + DEPOSITION_S_PER_COLUMN_PAIR
+    """Estimated wall time of the scene's sequential deposition (a column's
+    in its own box, bed.column_width wide; 0 for other bed methods): DEPOSITION_S_PER_GRAIN n + DEPOSITION_S_PER_COLUMN_PAIR
     n^2 / columns, with n the grains (bottom row included) and as many columns
     as the box holds grains side by side; in 3D the DEPOSITION_3D_ constants
     and the columns of the x-z grid, (L / d_max) (D / d_max)."""
-    if scene.bed.method != "deposition":
+    if scene.bed.method not in ("deposition", "column"):
         return 0.0
     n = grain_count(scene)
     d_max = max(scene.grains.largest_diameter, scene.bottom.diameter)
-    columns = max(1, int(scene.width / d_max))
+    # a column (pycoupling.bed.column) is deposited in a box of its own width
+    width = scene.bed.column_width if scene.bed.method == "column" else scene.width
+    columns = max(1, int(width / d_max))
     if scene.is_3d:
         columns *= max(1, int(scene.depth / d_max))
         return DEPOSITION_3D_S_PER_GRAIN * n + DEPOSITION_3D_S_PER_COLUMN_PAIR * n * n / columns
