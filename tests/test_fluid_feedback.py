@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from feedback_reference import drag_update_reference
 
 from pycoupling.bed import build_bed
 from pycoupling.cli import main
-from pycoupling.edmd import core as c
 from pycoupling.edmd.engine import Simulation, run
 from pycoupling.fluid import fluid_velocity
 from pycoupling.fluid_column import (EXT_ABOVE, EXT_BELOW, EXT_STATIC, EXT_TOTAL, GrainStress, balance,
@@ -191,22 +191,7 @@ def test_the_grain_stress_is_the_momentum_the_drag_gave_the_grains():
     fell_asleep = 0
     for k in range(1, steps * n_updates + 1):
         sim.run_until(k * dt)
-        x, y, z, vx, vy, vz = sim.state()
-        static = (sim.arr.fixed != 0) | (sim.arr.asleep != c.AWAKE)
-        h = y - sim.arr.fl[0]
-        u = velocity(col, sim.arr.fb_tab, h)
-        sim.drag_and_sleep(dt, True)
-        vx_after = sim.state()[3]
-        asleep_now = (sim.arr.fixed != 0) | (sim.arr.asleep != c.AWAKE)
-        J = sim.arr.m * (vx_after - vx)
-        new = asleep_now & ~static
-        fell_asleep += np.count_nonzero(new)
-        J[new] = sim.arr.m[new] * (u[new] + (vx[new] - u[new]) * math.exp(-dt / tau) - vx[new])
-        deposit_all(h[~static], J[~static], col.dh, col.n_cells, mine_cells, mine_ext, False)
-        rest = static & (h > 0) & (u != 0)
-        deposit_all(h[rest], sim.arr.m[rest] * (u[rest] / tau) * dt, col.dh, col.n_cells,
-                    mine_cells, mine_ext, True)
-        assert np.all(J[static] == 0)
+        fell_asleep += drag_update_reference(sim, col, dt, tau, mine_cells, mine_ext)
         if k % steps == 0:
             window.append((mine_cells.copy(), mine_ext.copy()))
             mine_cells[:], mine_ext[:] = 0.0, 0.0

@@ -16,13 +16,13 @@ import pytest
 
 from pycoupling.bed import build_bed
 from pycoupling.cli import main
-from pycoupling.edmd import core as c
 from pycoupling.edmd.engine import Simulation
 from pycoupling.fluid import fluid_velocity
-from pycoupling.fluid_column import (EXT_STATIC, EXT_TOTAL, column_for, deposit_all,
-                                     grain_stress, imposed_table, new_sums, solve, velocity)
+from pycoupling.fluid_column import (EXT_STATIC, EXT_TOTAL, column_for, grain_stress,
+                                     imposed_table, new_sums, solve, velocity)
 from pycoupling.scene import load_scene
 
+from feedback_reference import drag_update_reference
 from test_fluid_feedback import FEEDBACK, HEIGHTS, ulp_distance
 
 L, D = 8.0, 6.0  # a small 3D box: 150 spheres on 35 fixed ones, about 4 layers
@@ -95,19 +95,7 @@ def test_the_3d_grain_stress_is_the_drag_momentum_over_the_bed_area_l_times_d():
     steps, n_updates = sim.fluid_steps, 20  # 2 t0: the window holds them all
     for k in range(1, steps * n_updates + 1):
         sim.run_until(k * dt)
-        x, y, z, vx, vy, vz = sim.state()
-        static = (sim.arr.fixed != 0) | (sim.arr.asleep != c.AWAKE)
-        h = y - sim.arr.fl[0]
-        u = velocity(col, sim.arr.fb_tab, h)
-        sim.drag_and_sleep(dt, True)
-        vx_after = sim.state()[3]
-        new = ((sim.arr.fixed != 0) | (sim.arr.asleep != c.AWAKE)) & ~static
-        J = sim.arr.m * (vx_after - vx)
-        J[new] = sim.arr.m[new] * (u[new] + (vx[new] - u[new]) * math.exp(-dt / tau) - vx[new])
-        deposit_all(h[~static], J[~static], col.dh, col.n_cells, cells, ext, False)
-        rest = static & (h > 0) & (u != 0)
-        deposit_all(h[rest], sim.arr.m[rest] * (u[rest] / tau) * dt, col.dh, col.n_cells,
-                    cells, ext, True)
+        drag_update_reference(sim, col, dt, tau, cells, ext)
         if k % steps == 0:
             sim.fluid_update()
     W = n_updates * sim.fluid_interval
