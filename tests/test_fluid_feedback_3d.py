@@ -25,7 +25,7 @@ from pycoupling.scene import load_scene
 from feedback_reference import drag_update_reference
 from test_fluid_feedback import FEEDBACK, HEIGHTS, ulp_distance
 
-L, D = 8.0, 6.0  # a small 3D box: 150 spheres on 35 fixed ones, about 4 layers
+L, D = 8.0, 6.0  # a small 3D box: 150 spheres on 48 fixed ones, y_s = 3.57 d
 
 
 def scene3d(profile: str, **over):
@@ -55,7 +55,8 @@ def test_the_3d_engine_without_grain_stress_keeps_the_imposed_fluid_to_the_bit(p
     """Through the engine: up to the first fluid update a 3D run with feedback
     is the run without it, every grain to the bit (the grains feel the
     imposed profile from the column's table); and a fluid update from a
-    window in which no grain took any drag solves the imposed table again."""
+    window that holds no impulse (its sums zeroed, as if no grain had moved or
+    rested above the bed) solves the imposed table again, to the bit."""
     s = scene3d(profile)
     bed = build_bed(s)
     plain = Simulation(s.replace(**{"fluid.feedback": "none"}), bed)
