@@ -143,6 +143,7 @@ class Fluid:
         """The drag update after a chunk: v_x of the mobile grains."""
         x = lmp.gather("x", 3)
         v = lmp.gather("v", 3)
+        self.y = x[:, 2] / self.units.length_m  # for a fluid update right after
         c, a = self.col, self.a
         drag_update_si(x, v, self.units.length_m, self.units.velocity_m_s, self.surface,
                        self.mass, self.mobile, self.dt, self.tau, self.law, c.profile,
@@ -150,12 +151,12 @@ class Fluid:
                        a.fb_ext)
         lmp.scatter("v", v)
 
-    def update(self, lmp: Liggghts) -> None:
-        """A fluid update: the window moves on, the profile is solved anew and
-        anchored at the bed surface measured now."""
+    def update(self) -> None:
+        """A fluid update, right after a drag update: the window moves on, the
+        profile is solved anew and anchored at the bed surface measured now
+        (from the heights the drag update read: no step ran since)."""
         self.stress = fc.end_interval(self.col, self.a, self.interval)
-        y = lmp.gather("x", 3)[:, 2] / self.units.length_m
-        self.surface = bed_surface_height(y, self.diameter, self.width, depth=self.depth)
+        self.surface = bed_surface_height(self.y, self.diameter, self.width, depth=self.depth)
 
     def record(self, t: float) -> None:
         self.rows.append({"t": t, "bed_surface": self.surface}
@@ -210,7 +211,7 @@ def main(run_dir: str) -> int:
             start = time.perf_counter()
             fluid.drag(lmp)
             if k % fluid.fluid_chunks == 0:
-                fluid.update(lmp)
+                fluid.update()
             if (k * chunk) % out_steps == 0:
                 fluid.record(step / t0_steps)
             fluid_wall += time.perf_counter() - start
