@@ -69,11 +69,15 @@ def match_record(scene: Scene) -> dict | None:
 
 def apply_match(scene: Scene) -> Scene:
     """The scene that the event-driven engine runs: [grains] restitution,
-    friction and beta0 from the match (and edmd.match = 'none', resolved),
-    or the scene itself without one."""
+    friction and beta0 from the match (and edmd.match = 'none', resolved;
+    with frictional contacts, edmd.static_friction keeps the scene's
+    grains.friction), or the scene itself without one."""
     record = match_record(scene)
     if record is None:
         return scene
-    return scene.replace(**{"grains.restitution": record["restitution"],
-                            "grains.friction": record["friction"],
-                            "grains.beta0": record["beta0"], "edmd.match": "none"})
+    keys = {"grains.restitution": record["restitution"], "grains.friction": record["friction"],
+            "grains.beta0": record["beta0"], "edmd.match": "none"}
+    if scene.edmd.contacts == "frictional" and scene.edmd.static_friction is None:
+        # the lasting contacts keep LIGGGHTS' coefficient, not the fitted one
+        keys["edmd.static_friction"] = scene.grains.friction
+    return scene.replace(**keys)

@@ -375,6 +375,15 @@ class Edmd:
     match: 'none' (Walton's rule with the [grains] coefficients) or the name of
     a shipped collision match, e.g. 'liggghts' (r, mu, beta0 fitted to
     LIGGGHTS' binary impacts; pycoupling.matching, pycoupling/matches/).
+    contacts: the lasting contacts' model, which decides when a grain at rest
+    is held (pycoupling.edmd.core, 'Static friction').  'smooth' (default,
+    the seed's): its supports must hold its load along their normals alone.
+    'frictional': also with Coulomb static friction, coefficient
+    static_friction, and no net torque on the grain (no rolling resistance,
+    as in LIGGGHTS' decks); needs edmd.sleep.
+    static_friction: Coulomb's coefficient of the lasting contacts (None: the
+    scene's grains.friction, LIGGGHTS' coefficientFriction, also with
+    edmd.match, which only replaces the collision rule's coefficients).
     """
     tc: float = 1e-4
     elastic_speed: float = 0.005
@@ -386,6 +395,8 @@ class Edmd:
     temperature: float = 1.0
     collapse_interval: float = 1e-7
     match: str = "none"
+    contacts: str = "smooth"
+    static_friction: float | None = None
 
     def validate(self) -> None:
         _non_negative("edmd.tc", self.tc)
@@ -404,6 +415,14 @@ class Edmd:
         _check(_is_number(self.collapse_interval) and 0 < self.collapse_interval < 1e-3,
                "edmd.collapse_interval", self.collapse_interval, "a number in (0, 1e-3) t0")
         _choice("edmd.match", self.match, ("none", "liggghts"))
+        _choice("edmd.contacts", self.contacts, ("smooth", "frictional"))
+        _check(self.contacts == "smooth" or self.sleep, "edmd.contacts", self.contacts,
+               "'smooth' when edmd.sleep = false (static friction holds grains at rest, "
+               "which is what sleeping grains are)")
+        _check(self.static_friction is None or (_is_number(self.static_friction)
+                                                and 0.0 <= self.static_friction <= 10.0),
+               "edmd.static_friction", self.static_friction,
+               "a number in [0, 10], or unset (grains.friction)")
 
 
 @dataclass(frozen=True)
@@ -472,7 +491,8 @@ IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
                      ("fluid", "window"): 2.0, ("fluid", "grid_spacing"): 0.05,
                      ("fluid", "grid_top"): 40.0, ("liggghts", "interface"): "auto",
                      ("liggghts", "library"): "libliggghts.so.3",
-                     ("liggghts", "dt_drag"): 0.01, ("bed", "column_width"): 10.0}
+                     ("liggghts", "dt_drag"): 0.01, ("bed", "column_width"): 10.0,
+                     ("edmd", "contacts"): "smooth", ("edmd", "static_friction"): None}
 
 
 @dataclass(frozen=True)

@@ -138,6 +138,7 @@ PARAMS = (
     "profile", "drag_law", "u_star", "kappa", "h0", "delta", "tau",  # the fluid
     "feedback", "fb_n", "fb_dh",  # fluid feedback on; the grid's cells and spacing
     "overlap_tol",
+    "frictional", "mu_s",  # edmd.contacts = 'frictional'; its Coulomb coefficient
 )
 FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
 
@@ -559,7 +560,7 @@ def pocket(st, j, now, with_marked):
                         far_r = min(far_r, dphi)
             k = st.nxt[k]
     if kl < 0 or kr < 0 or best_l - best_r > math.pi:
-        return -1.0
+        return friction_hold(st, j, now, with_marked, -ax, g)
     if best_l - best_r < math.pi and far_r + 2.0 * math.pi - far_l < math.pi:
         return INF
     barrier = INF
@@ -585,21 +586,7 @@ def held_3d(st, j, now, with_marked):
     norm = math.sqrt(ax * ax + g * g)
     dx, dy = -ax / norm, g / norm  # the direction the supports must push (dz = 0)
     nrm = st.nrm
-    m = 0
-    for n in range(n_neighbour_cells(st)):
-        c = neighbour_cell(st, j, n)
-        if c < 0:
-            continue
-        k = st.head[c]
-        while k >= 0:
-            if k != j and is_support(st, k, with_marked) and m < nrm.shape[0]:
-                xk, yk, zk, _, _, _ = pos_at(st, k, now)
-                rx, ry, rz = separation(st, xj, yj, zj, xk, yk, zk)
-                dist = distance(rx, ry, rz)
-                if dist < st.a[j] + st.a[k] + CONTACT_GAP:
-                    nrm[m, 0], nrm[m, 1], nrm[m, 2] = rx / dist, ry / dist, rz / dist
-                    m += 1
-            k = st.nxt[k]
+    m = support_normals(st, j, now, with_marked)
     eps = -1e-12
     for a in range(m):
         for b in range(a + 1, m):
@@ -619,7 +606,209 @@ def held_3d(st, j, now, with_marked):
                 le = (-ax_ * bz * dy + ay * bz * dx + az * (bx * dy - by * dx)) / det
                 if la >= eps and lb >= eps and le >= eps:
                     return 0.0
+    if st.frictional:
+        return 0.0 if friction_held(st, m, dx, dy) else -1.0
     return -1.0
+
+
+@numba.njit(cache=True)
+def support_normals(st, j, now, with_marked):
+    """The unit normals (from the support towards j) of grain j's supports
+    within CONTACT_GAP, in st.nrm (cell order); their number."""
+    xj, yj, zj, _, _, _ = pos_at(st, j, now)
+    nrm = st.nrm
+    m = 0
+    for n in range(n_neighbour_cells(st)):
+        c = neighbour_cell(st, j, n)
+        if c < 0:
+            continue
+        k = st.head[c]
+        while k >= 0:
+            if k != j and is_support(st, k, with_marked) and m < nrm.shape[0]:
+                xk, yk, zk, _, _, _ = pos_at(st, k, now)
+                rx, ry, rz = separation(st, xj, yj, zj, xk, yk, zk)
+                dist = distance(rx, ry, rz)
+                if dist < st.a[j] + st.a[k] + CONTACT_GAP:
+                    nrm[m, 0], nrm[m, 1], nrm[m, 2] = rx / dist, ry / dist, rz / dist
+                    m += 1
+            k = st.nxt[k]
+    return m
+
+
+# -- static friction (edmd.contacts = 'frictional') ------------------------------------
+# edges of the polyhedral cone that stands for each contact's circular friction cone
+# in 3D, inscribed: its friction coefficient lies between mu_s cos(pi/8) = 0.92 mu_s
+# and mu_s, so the test errs on the side of a grain that slides (in 2D the cone's two
+# edges are exact)
+FRICTION_EDGES = 8
+# a load counts as held when the best forces leave this much of it (unit) unbalanced
+HOLD_RESIDUAL = 1e-9
+
+
+@numba.njit(cache=True)
+def friction_hold(st, j, now, with_marked, dx, dy):
+    """pocket's answer for a grain whose supports' normals alone do not hold
+    it: 0 (held, no barrier) when friction does (friction_held, the load along
+    -(dx, dy)), else -1; always -1 with smooth contacts."""
+    if not st.frictional:
+        return -1.0
+    m = support_normals(st, j, now, with_marked)
+    norm = math.sqrt(dx * dx + dy * dy)
+    return 0.0 if friction_held(st, m, dx / norm, dy / norm) else -1.0
+
+
+@numba.njit(cache=True)
+def friction_held(st, m, dx, dy):
+    """Whether the m contacts with normals st.nrm[:m] can push the grain along
+    the unit vector (dx, dy, 0) with forces inside their Coulomb cones
+    (|F_t| <= mu_s F_n, F_n >= 0) and no net torque about its centre.
+
+    Each contact's force is a non-negative sum of its cone's edges n + mu_s t
+    (2 in 2D, FRICTION_EDGES in 3D); the torque of an edge about the centre is
+    -a n x e (its point of action is -a n), so the condition is that (d, 0) lies
+    in the cone of the columns (e, n x e) in R^6 (in 2D its z force and x, y
+    torques are zeros).  Decided by non-negative least squares: held when the
+    residual is below HOLD_RESIDUAL."""
+    if m == 0:
+        return False
+    three = is3d(st)
+    nedge = FRICTION_EDGES if three else 2
+    mu = st.mu_s
+    A = np.zeros((6, m * nedge))
+    for k in range(m):
+        nx, ny, nz = st.nrm[k, 0], st.nrm[k, 1], st.nrm[k, 2]
+        # a unit tangent u and w = n x u (in 2D u is n turned by 90 degrees)
+        if three and abs(nx) > 0.5:
+            ux, uy, uz = -nz, 0.0, nx
+        elif three:
+            ux, uy, uz = 0.0, nz, -ny
+        else:
+            ux, uy, uz = -ny, nx, 0.0
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = ux / un, uy / un, uz / un
+        wx, wy, wz = ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux
+        for p in range(nedge):
+            ang = 2.0 * math.pi * p / nedge
+            cu, cw = math.cos(ang), math.sin(ang)
+            if not three:
+                cu, cw = (1.0, 0.0) if p == 0 else (-1.0, 0.0)
+            ex = nx + mu * (cu * ux + cw * wx)
+            ey = ny + mu * (cu * uy + cw * wy)
+            ez = nz + mu * (cu * uz + cw * wz)
+            col = k * nedge + p
+            A[0, col], A[1, col], A[2, col] = ex, ey, ez
+            A[3, col] = ny * ez - nz * ey
+            A[4, col] = nz * ex - nx * ez
+            A[5, col] = nx * ey - ny * ex
+    b = np.zeros(6)
+    b[0], b[1] = dx, dy
+    return cone_residual(A, b) <= HOLD_RESIDUAL
+
+
+@numba.njit(cache=True)
+def _solve_passive(A, b, idx, npass, z):
+    """z[idx[:npass]] = the least-squares solution of A[:, idx[:npass]] z = b
+    (normal equations, Gaussian elimination with partial pivoting; the systems
+    have at most 6 independent columns); False when those columns are dependent."""
+    G = np.zeros((npass, npass + 1))
+    rows = A.shape[0]
+    scale = 0.0
+    for p in range(npass):
+        for q in range(npass):
+            acc = 0.0
+            for r in range(rows):
+                acc += A[r, idx[p]] * A[r, idx[q]]
+            G[p, q] = acc
+        acc = 0.0
+        for r in range(rows):
+            acc += A[r, idx[p]] * b[r]
+        G[p, npass] = acc
+        scale = max(scale, G[p, p])
+    for col in range(npass):
+        piv = col
+        for r in range(col + 1, npass):
+            if abs(G[r, col]) > abs(G[piv, col]):
+                piv = r
+        if abs(G[piv, col]) <= 1e-12 * scale:
+            return False
+        if piv != col:
+            for q in range(npass + 1):
+                G[col, q], G[piv, q] = G[piv, q], G[col, q]
+        for r in range(col + 1, npass):
+            f = G[r, col] / G[col, col]
+            for q in range(col, npass + 1):
+                G[r, q] -= f * G[col, q]
+    for col in range(npass - 1, -1, -1):
+        acc = G[col, npass]
+        for q in range(col + 1, npass):
+            acc -= G[col, q] * z[idx[q]]
+        z[idx[col]] = acc / G[col, col]
+    return True
+
+
+@numba.njit(cache=True)
+def cone_residual(A, b):
+    """min |A x - b| over x >= 0: Lawson & Hanson's active-set method for
+    non-negative least squares (Solving Least Squares Problems, 1974, ch. 23),
+    for the friction test's small systems."""
+    rows, n = A.shape
+    x = np.zeros(n)
+    z = np.zeros(n)
+    passive = np.zeros(n, np.bool_)
+    banned = np.zeros(n, np.bool_)  # columns dependent on the passive ones
+    idx = np.zeros(n, np.int64)
+    res = b.copy()
+    for _ in range(3 * n + 10):
+        # the gradient w = A^T (b - A x); the most promising column outside P
+        best, t = 1e-12, -1
+        for k in range(n):
+            if passive[k] or banned[k]:
+                continue
+            w = 0.0
+            for r in range(rows):
+                w += A[r, k] * res[r]
+            if w > best:
+                best, t = w, k
+        if t < 0:
+            break
+        passive[t] = True
+        while True:
+            npass = 0
+            for k in range(n):
+                z[k] = 0.0
+                if passive[k]:
+                    idx[npass] = k
+                    npass += 1
+            if not _solve_passive(A, b, idx, npass, z):
+                passive[t] = False
+                banned[t] = True
+                break
+            alpha = 2.0
+            for p in range(npass):
+                k = idx[p]
+                if z[k] <= 0.0:
+                    step = x[k] - z[k]
+                    alpha = min(alpha, x[k] / step if step > 0.0 else 0.0)
+            if alpha >= 1.0:
+                for k in range(n):
+                    x[k] = z[k]
+                    banned[k] = False  # a new passive set: dependences change
+                break
+            for p in range(npass):
+                k = idx[p]
+                x[k] += alpha * (z[k] - x[k])
+                if x[k] <= 1e-15:
+                    x[k] = 0.0
+                    passive[k] = False
+        for r in range(rows):
+            acc = b[r]
+            for k in range(n):
+                acc -= A[r, k] * x[k]
+            res[r] = acc
+    acc = 0.0
+    for r in range(rows):
+        acc += res[r] * res[r]
+    return math.sqrt(acc)
 
 
 @numba.njit(cache=True)

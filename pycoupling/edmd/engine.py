@@ -47,6 +47,15 @@ DIMENSIONS = (2, 3)
 #: the State fields of the fluid feedback, and the Python-side arrays of its window
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
+CONTACT_PARAMS = ("frictional", "mu_s")
+
+
+def contact_params(scene) -> dict:
+    """The lasting contacts' numbers (edmd.contacts, edmd.static_friction)."""
+    e = scene.edmd
+    mu_s = e.static_friction if e.static_friction is not None else scene.grains.friction
+    return {"frictional": e.contacts == "frictional",
+            "mu_s": float(mu_s) if e.contacts == "frictional" else 0.0}
 
 
 def check_scene(scene: Scene) -> None:
@@ -157,7 +166,8 @@ class Simulation:
             lid=float(scene.box.lid) if scene.box.lid is not None else 0.0,
             sleep=bool(e.sleep), logging=log_events > 0, profile=fl.profile_code,
             drag_law=drag_law_code(fl), u_star=float(fl.u_star), kappa=float(fl.kappa),
-            h0=float(fl.h0), delta=float(fl.delta), tau=float(fl.tau), overlap_tol=1e-8)
+            h0=float(fl.h0), delta=float(fl.delta), tau=float(fl.tau), overlap_tol=1e-8,
+            **contact_params(scene))
         fb = self._feedback_setup(scene, bed.width)
         params.update(fb.pop("params"))
         arrays = {name: np.zeros(n) for name in c.GRAIN_FLOATS}
@@ -234,7 +244,7 @@ class Simulation:
         except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
             raise StateError(f"{path}: not a readable edmd state ({type(exc).__name__}: {exc})")
         missing = [f for f in c.FIELDS if f not in arrays and f not in meta.get("params", {})
-                   and f not in FEEDBACK_ARRAYS + FEEDBACK_PARAMS]
+                   and f not in FEEDBACK_ARRAYS + FEEDBACK_PARAMS + CONTACT_PARAMS]
         if scene.fluid.feedback != "none":
             missing += [f for f in FEEDBACK_ARRAYS + ("fb_ring", "fb_ring_ext", "fb_info")
                         if f not in arrays]
@@ -249,6 +259,9 @@ class Simulation:
         sim.width = meta["width"]
         sim.y_surface = meta["y_surface"]
         params = dict(meta["params"], dims=tuple(meta["params"]["dims"]))  # JSON made it a list
+        # saved before edmd.contacts existed: smooth, which the digest check vouches for
+        for key, value in contact_params(scene).items():
+            params.setdefault(key, value)
         if "feedback" not in params and scene.fluid.feedback == "none":
             # saved before the fluid feedback existed: its fields are the dummies
             fb = cls._feedback_setup(scene, sim.width)

@@ -1,0 +1,214 @@
+"""Static friction in the event-driven engine's lasting contacts
+(edmd.contacts = 'frictional', pycoupling.edmd.core, 'static friction'): when
+a grain at rest is held, on exact cases.
+
+The case with a closed form is a wedge: a disk (or a sphere) resting on two
+fixed grains whose contact normals make +-alpha with the vertical, under a load
+(gravity and the drag at rest) tilted by psi from the vertical.  Along the
+normals alone it is held while psi <= alpha.  With Coulomb friction and no net
+torque the two tangential forces are equal and opposite, T and -T, and add
+2 T sin(alpha) along the vertical; with |T| <= mu N_min it follows that a load
+outside the normals' cone is held exactly when mu tan(alpha) > 1 (the wedge
+locks: the normal forces can grow without bound while friction balances
+them).  So at alpha = 70 degrees the boundary is mu = cot(70 deg) = 0.364,
+whatever the tilt."""
+import math
+
+import numpy as np
+import pytest
+
+from pycoupling.bed import Bed
+from pycoupling.edmd import core as c
+from pycoupling.edmd.engine import Simulation
+from pycoupling.scene import SceneError, load_scene
+
+L = 10.0
+ALPHA = math.radians(70.0)
+MU_EDGE = 1.0 / math.tan(ALPHA)  # 0.364
+H0 = 1.0 / 30.0                  # the log profile's roughness height (fluid.h0)
+
+
+def _scene(tilt_deg, *sets, three=False):
+    """Monodisperse disks (or spheres) under a log wind whose drag at rest, at
+    the wedged grain's centre (cos(alpha) above the supports' centres, with the
+    bed surface y_s = 0 there), tilts its load by tilt_deg."""
+    h = math.cos(ALPHA)
+    u_star = math.tan(math.radians(tilt_deg)) * 0.4 / math.log(h / H0)  # tau = 1: a_x = u_f
+    dims = ["box.dimensions=3", "box.depth=6"] if three else ["grains.mass_model=disk"]
+    return load_scene("saltation-log", ["box.width=10", "grains.size_distribution=monodisperse",
+                                        f"fluid.u_star={u_star}", *dims, *sets])
+
+
+def _wedge(three=False, extra=()):
+    """The wedged grain (index 2) on two fixed grains split along x."""
+    s = math.sin(ALPHA)
+    x = [5.0 - s, 5.0 + s, 5.0]
+    y = [0.0, 0.0, math.cos(ALPHA)]
+    fixed = [True, True, False]
+    for ex, ey, ef in extra:
+        x.append(ex)
+        y.append(ey)
+        fixed.append(ef)
+    n = len(x)
+    kw = {"z": np.full(n, 3.0), "depth": 6.0} if three else {}
+    return Bed(np.array(x), np.array(y), np.ones(n), np.array(fixed), L, **kw)
+
+
+def _at_rest(scene, bed):
+    zeros = tuple(np.zeros(bed.n) for _ in range(3 if scene.is_3d else 2))
+    return Simulation(scene, bed, velocities=zeros, y_surface=0.0)
+
+
+def _held(tilt_deg, mu=None, three=False):
+    sets = [] if mu is None else ["edmd.contacts=frictional", f"edmd.static_friction={mu}"]
+    sim = _at_rest(_scene(tilt_deg, *sets, three=three), _wedge(three))
+    return c.pocket(sim.st, 2, 0.0, False) >= 0.0
+
+
+def test_non_negative_least_squares_gives_the_distance_to_the_cone():
+    """The solver behind the test (Lawson & Hanson's NNLS): zero for a point
+    inside the cone of the columns, else the distance to the cone, here the
+    quadrant x, y >= 0 of R^2 and a ray of R^3."""
+    quadrant = np.array([[1.0, 0.0], [0.0, 1.0]])
+    assert c.cone_residual(quadrant, np.array([0.3, 0.7])) == pytest.approx(0.0, abs=1e-15)
+    assert c.cone_residual(quadrant, np.array([-2.0, 1.0])) == pytest.approx(2.0, rel=1e-14)
+    ray = np.array([[1.0], [1.0], [0.0]])
+    # the point (0, 2, 1) is sqrt(2)^2 + 1 = 3 (squared) from the nearest point (1, 1, 0)
+    assert c.cone_residual(ray, np.array([0.0, 2.0, 1.0])) == pytest.approx(math.sqrt(3.0),
+                                                                          rel=1e-14)
+
+
+@pytest.mark.parametrize("three", [False, True])
+@pytest.mark.parametrize("mu, held", [(MU_EDGE - 0.01, False), (MU_EDGE + 0.01, True)])
+def test_a_wedged_grain_is_held_by_friction_exactly_when_the_wedge_locks(three, mu, held):
+    """At a tilt of 75 degrees, outside the normals' cone (+-70): held when
+    mu tan(alpha) > 1 and not below (0.01 either side of the boundary: the
+    test's own tolerance on the load is 1e-9).  In 3D the wedge is this one
+    extruded along z: friction along z would exert a torque, so the problem is
+    the 2D one, and one pair of the 3D cone's 8 edges is the in-plane tangent,
+    exact."""
+    assert not _held(75.0, three=three)  # smooth: outside the normals' cone
+    assert _held(75.0, mu, three=three) == held
+
+
+@pytest.mark.parametrize("three", [False, True])
+def test_inside_the_normals_cone_friction_changes_nothing(three):
+    """At a tilt of 65 degrees both models hold the grain, whatever mu (0 too),
+    and with smooth contacts a tilt of 75 is not held even with mu given.  (In
+    3D the smooth test looks for the load in the cone of three normals, and two
+    supports in the load's plane are a case of measure zero that it leaves
+    out; the friction test takes it.)"""
+    assert _held(65.0, three=three) != three
+    assert _held(65.0, 0.0, three=three)
+    sim = _at_rest(_scene(75.0, "edmd.static_friction=1.0", three=three), _wedge(three))
+    assert c.pocket(sim.st, 2, 0.0, False) == -1.0
+
+
+def test_a_grain_on_one_support_rolls_off_whatever_the_friction():
+    """No rolling resistance: a disk on a single support off its top has a
+    tangential force with a torque that nothing balances, so no mu holds it."""
+    bed = Bed(np.array([5.0, 5.3]), np.array([0.0, math.sqrt(1 - 0.09)]), np.ones(2),
+              np.array([True, False]), L)
+    sim = _at_rest(_scene(0.0, "edmd.contacts=frictional", "edmd.static_friction=5.0",
+                          "fluid.profile=none"), bed)
+    assert c.pocket(sim.st, 1, 0.0, False) == -1.0
+
+
+@pytest.mark.parametrize("mu, held", [(MU_EDGE - 0.01, False), (MU_EDGE + 0.01, True)])
+def test_a_held_grain_sleeps_with_no_events_and_one_that_is_not_moves_off(mu, held):
+    """The wedge at a tilt of 75 degrees, run for 2 t0: held, the grain falls
+    asleep at t = 0 and has no event (its count of changes of motion stays);
+    not held, it is blown out of the wedge."""
+    scene = _scene(75.0, "edmd.contacts=frictional", f"edmd.static_friction={mu}",
+                   "fluid.bed_surface=fixed")
+    bed = _wedge()
+    sim = Simulation(scene, bed, y_surface=0.0)  # at rest: the initial sleep
+    assert sim.asleep[2] == held
+    count = int(sim.arr.count[2])
+    x0, y0 = c.state_at(sim.st, 0.0)[:2]
+    sim.advance(2.0)
+    x, y = c.state_at(sim.st, sim.time)[:2]
+    if held:
+        assert sim.asleep[2] and int(sim.arr.count[2]) == count
+        assert (x[2], y[2]) == (x0[2], y0[2])
+    else:
+        assert abs(x[2] - 5.0) > 0.5  # blown at least half a diameter downstream
+
+
+def test_a_hit_sets_a_grain_held_by_friction_moving():
+    """The locked wedge (mu above the boundary) is hit from straight above by a
+    grain thrown down at 2 sqrt(g d) from 0.05 d above it (it drifts 0.002 d in
+    the wind on its way): the hit would give it, as a free grain, far more than
+    sleep_velocity, so it wakes, and with the wind's load outside its normals'
+    cone it is blown out."""
+    mu = MU_EDGE + 0.01
+    scene = _scene(75.0, "edmd.contacts=frictional", f"edmd.static_friction={mu}",
+                   "fluid.bed_surface=fixed")
+    bed = _wedge(extra=[(5.0, math.cos(ALPHA) + 1.05, False)])
+    sim = Simulation(scene, bed, velocities=(np.zeros(4), np.array([0.0, 0.0, 0.0, -2.0])),
+                     y_surface=0.0)
+    c.fall_asleep(sim.st, 2, 0.0)
+    assert sim.asleep[2]
+    sim.advance(3.0)
+    assert sim.events["wake"] >= 1
+    x = c.state_at(sim.st, sim.time)[0]
+    assert abs(x[2] - 5.0) > 0.5
+
+
+def test_frictional_contacts_need_sleeping_grains():
+    with pytest.raises(SceneError, match="edmd.contacts"):
+        load_scene("saltation-log", ["edmd.contacts=frictional", "edmd.sleep=false"])
+    with pytest.raises(SceneError, match="edmd.static_friction"):
+        load_scene("saltation-log", ["edmd.contacts=frictional", "edmd.static_friction=-1"])
+
+
+def _energy(sim, scene):
+    """Kinetic (translation and spin) plus potential energy of the mobile grains."""
+    x, y, z, vx, vy, vz = c.state_at(sim.st, sim.time)
+    a, m, q = sim.arr.a, sim.arr.m, scene.inertia_factor
+    spin2 = sim.arr.w ** 2 + sim.arr.wx ** 2 + sim.arr.wy ** 2
+    e = 0.5 * m * (vx ** 2 + vy ** 2 + vz ** 2) + 0.5 * q * m * a ** 2 * spin2 + m * scene.box.gravity * y
+    return float(np.sum(e[sim.mobile]))
+
+
+@pytest.mark.parametrize("dimensions", [2, 3])
+def test_a_collapsing_column_never_gains_energy_nor_overlaps(dimensions):
+    """The heap scene's column (80 grains, frictional contacts) collapsing for
+    10 t0: at every 0.25 t0 its energy is at most the last one's (collisions
+    dissipate or conserve it, a grain falling asleep loses its kinetic energy,
+    a woken one starts at rest), up to round-off of 1e-12 relative; and no pair
+    overlaps by more than 1e-8 d at the end.  Grains fall asleep on the way."""
+    from pycoupling.bed import build_bed
+    over = {"bed.n_grains": 80, "bed.column_width": 6.0, "box.width": 30.0,
+            "edmd.contacts": "frictional"}
+    if dimensions == 3:
+        over.update({"box.dimensions": 3, "box.depth": 5.0, "bed.n_grains": 160})
+    scene = load_scene("heap", over)
+    bed = build_bed(scene)
+    sim = Simulation(scene, bed)
+    last = _energy(sim, scene)
+    for k in range(1, 41):
+        sim.advance(0.25 * k)
+        now = _energy(sim, scene)
+        assert now <= last + 1e-12 * abs(last)
+        last = now
+    assert c.find_overlaps(sim.st, 1e-8, sim.time)[0] == 0
+    assert sim.events["sleep"] > 0
+
+
+def test_frictional_contacts_with_no_friction_run_as_smooth_ones():
+    """mu_s = 0: the friction test holds no grain that the normals do not, so
+    a collapsing column's events are the smooth model's, to the bit (in 2D,
+    where the smooth test has no case of measure zero left out)."""
+    from pycoupling.bed import build_bed
+    over = {"bed.n_grains": 80, "bed.column_width": 6.0, "box.width": 30.0}
+    runs = []
+    for sets in ({}, {"edmd.contacts": "frictional", "edmd.static_friction": 0.0}):
+        scene = load_scene("heap", {**over, **sets})
+        sim = Simulation(scene, build_bed(scene))
+        sim.advance(5.0)
+        runs.append((c.state_at(sim.st, sim.time), dict(sim.events)))
+    (s0, e0), (s1, e1) = runs
+    assert e0 == e1
+    for a, b in zip(s0, s1):
+        assert np.array_equal(a, b)
