@@ -123,6 +123,10 @@ OTHER_ARRAYS = (
                            #  pycoupling.fluid_column.solve (a dummy without feedback)
     "fb_cells", "fb_ext",  # the drag impulses binned by height since the last
                            #  fluid update (fluid_column.deposit): (2, K) and extras
+    "fr_partner", "fr_impulse",  # frictional contacts: per grain, the partners of its
+                                 #  lasting collisions since the last drag update and
+                                 #  their normal impulses, (n, FRICTION_SLOTS) (dummies
+                                 #  (1, 1) with smooth contacts)
 )
 PARAMS = (
     "dims",                # (0.0, 0.0) in 2D, (0.0, 0.0, 0.0) in 3D: see is3d
@@ -641,6 +645,8 @@ def support_normals(st, j, now, with_marked):
 # and mu_s, so the test errs on the side of a grain that slides (in 2D the cone's two
 # edges are exact)
 FRICTION_EDGES = 8
+# partners of lasting collisions recorded per grain between two drag updates
+FRICTION_SLOTS = 6
 # a load counts as held when the best forces leave this much of it (unit) unbalanced
 HOLD_RESIDUAL = 1e-9
 
@@ -703,6 +709,119 @@ def friction_held(st, m, dx, dy):
     b = np.zeros(6)
     b[0], b[1] = dx, dy
     return cone_residual(A, b) <= HOLD_RESIDUAL
+
+
+@numba.njit(cache=True)
+def clear_contacts(st, i):
+    for s in range(st.fr_partner.shape[1]):
+        st.fr_partner[i, s] = -1
+        st.fr_impulse[i, s] = 0.0
+
+
+@numba.njit(cache=True)
+def record_contact(st, i, k, Pn):
+    """Add the normal impulse Pn of a lasting collision of i with k to i's
+    record of k (a free slot if k has none; when all FRICTION_SLOTS are taken,
+    to the slot of least impulse, which then stands for k)."""
+    low = 0
+    for s in range(st.fr_partner.shape[1]):
+        if st.fr_partner[i, s] == k:
+            st.fr_impulse[i, s] += Pn
+            return
+        if st.fr_partner[i, s] < 0 or st.fr_impulse[i, s] < st.fr_impulse[i, low]:
+            low = s
+            if st.fr_partner[i, s] < 0:
+                break
+    st.fr_partner[i, low] = k
+    st.fr_impulse[i, low] = Pn
+
+
+@numba.njit(cache=True)
+def contact_friction(st, now):
+    """Coulomb friction in the lasting contacts, at a drag update: for every
+    awake grain and each partner of its lasting (elastic and smooth)
+    collisions since the last update, a tangential impulse at the contact
+    point against the slip there, as large as stops the slip (the contact
+    rolls) but at most mu_s times the normal impulse those collisions passed
+    since the last update: the interval's N dt.  Grains no longer in contact
+    (beyond CONTACT_GAP) are skipped.  A pair of awake grains is taken once,
+    from the lower index.  The normal velocities are untouched and the
+    tangential slip only shrinks, so the kinetic energy never rises."""
+    changed = st.work  # each grain once (marked; the sleep test's flags are clear here)
+    nchanged = 0
+    q = st.q
+    for m in range(st.cnt[C_NAWAKE]):
+        i = st.awake[m]
+        moved = False
+        for s in range(st.fr_partner.shape[1]):
+            k = st.fr_partner[i, s]
+            P = st.fr_impulse[i, s]
+            st.fr_partner[i, s] = -1
+            st.fr_impulse[i, s] = 0.0
+            if k < 0 or P <= 0.0 or (k < i and st.asleep[k] == AWAKE and st.fixed[k] == 0):
+                continue
+            xi, yi, zi, vxi, vyi, vzi = pos_at(st, i, now)
+            xk, yk, zk, vxk, vyk, vzk = pos_at(st, k, now)
+            rx, ry, rz = separation(st, xi, yi, zi, xk, yk, zk)
+            dist = distance(rx, ry, rz)
+            if dist >= st.a[i] + st.a[k] + CONTACT_GAP:
+                continue
+            nx, ny, nz = rx / dist, ry / dist, rz / dist
+            ai, ak = st.a[i], st.a[k]
+            # slip at the contact: v_i - v_k - (a_i w_i + a_k w_k) x n (the
+            # contact point lies at -a_i n from i and at a_k n from k)
+            sx = ai * st.wx[i] + ak * st.wx[k]
+            sy = ai * st.wy[i] + ak * st.wy[k]
+            sz = ai * st.w[i] + ak * st.w[k]
+            vx = vxi - vxk - (sy * nz - sz * ny)
+            vy = vyi - vyk - (sz * nx - sx * nz)
+            vz = vzi - vzk - (sx * ny - sy * nx)
+            vn = vx * nx + vy * ny + vz * nz
+            vx, vy, vz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+            slip = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if slip == 0.0:
+                continue
+            tx, ty, tz = vx / slip, vy / slip, vz / slip
+            inv_k = st.inv_m[k]
+            j = min(slip / ((1.0 + 1.0 / q) * (st.inv_m[i] + inv_k)), st.mu_s * P)
+            if j <= 0.0:
+                continue
+            advance(st, i, now)
+            # -j t on i at -a_i n, +j t on k at a_k n: both turn by j a (n x t) / I
+            cx, cy, cz = ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+            fi = j * st.inv_m[i] / (q * ai)
+            st.vx[i] -= j * st.inv_m[i] * tx
+            st.vy[i] -= j * st.inv_m[i] * ty
+            st.w[i] += fi * cz
+            if is3d(st):
+                st.vz[i] -= j * st.inv_m[i] * tz
+                st.wx[i] += fi * cx
+                st.wy[i] += fi * cy
+            moved = True
+            if inv_k > 0.0:
+                advance(st, k, now)
+                fk = j * inv_k / (q * ak)
+                st.vx[k] += j * inv_k * tx
+                st.vy[k] += j * inv_k * ty
+                st.w[k] += fk * cz
+                if is3d(st):
+                    st.vz[k] += j * inv_k * tz
+                    st.wx[k] += fk * cx
+                    st.wy[k] += fk * cy
+                st.count[k] += 1
+                if st.mark[k] == 0:
+                    st.mark[k] = 1
+                    changed[nchanged] = k
+                    nchanged += 1
+        if moved:
+            st.count[i] += 1
+            if st.mark[i] == 0:
+                st.mark[i] = 1
+                changed[nchanged] = i
+                nchanged += 1
+    for m in range(nchanged):
+        st.mark[changed[m]] = 0
+        predict(st, changed[m], now)
 
 
 @numba.njit(cache=True)
@@ -846,6 +965,8 @@ def fall_asleep(st, i, now):
     st.short[i] = 0
     st.count[i] += 1
     st.cnt[C_SLEEP] += 1
+    if st.frictional:
+        clear_contacts(st, i)
     awake_remove(st, i)
     predict(st, i, now)
     notify_static(st, i, now)
@@ -879,6 +1000,8 @@ def wake(st, j, now):
         st.wy[k] = 0.0
         st.count[k] += 1
         st.cnt[C_WAKE] += 1
+        if st.frictional:
+            clear_contacts(st, k)
         awake_add(st, k)
         predict(st, k, now)
         for n in range(n_neighbour_cells(st)):
@@ -1000,14 +1123,17 @@ def process_collision(st, i, j, now):
     r, mu, beta0 = st.r, st.mu, st.beta0
     dti = now - st.t_last[i]
     dtj = INF if is_static(st, j) else now - st.t_last[j]
+    lasting = False  # a collision of a lasting contact's chatter
     if st.tc > 0.0 and (dti < st.tc or dtj < st.tc):
         # TC model (Luding & McNamara 1998): elastic and smooth
         r, mu, beta0 = 1.0, 0.0, -1.0
         st.cnt[C_TC] += 1
+        lasting = True
     elif -gn < st.elastic_speed:
         # the same, for impacts too gentle to matter (edmd.elastic_speed)
         r, mu, beta0 = 1.0, 0.0, -1.0
         st.cnt[C_SOFT] += 1
+        lasting = True
     if st.asleep[j] == ASLEEP:
         # would the hit give j, as a free grain, the speed or rim speed sleep_velocity?
         # (asleep, j is at rest: its velocity and spin are zeros)
@@ -1043,6 +1169,10 @@ def process_collision(st, i, j, now):
         st.cnt[C_PAIR] += 1
     if st.logging:
         log_event(st, now, i, j, EV_COLL)
+    if lasting and st.frictional:
+        record_contact(st, i, j, Pn)
+        if not static_j:
+            record_contact(st, j, i, Pn)
     if not bad and st.short[i] >= 16:
         # elastic (TC) collisions of a grain at one instant, over and over: a grain
         # wedged at rest between static grains (asleep, exactly: even with
@@ -1184,6 +1314,8 @@ def drag_and_sleep(st, now, dt, apply_drag):
                 if u != 0.0:
                     deposit(h, st.m[i] * drag_at_rest(u, st.tau, st.drag_law) * dt, st.fb_dh,
                             st.fb_n, st.fb_cells, st.fb_ext, True)
+    if st.frictional:
+        contact_friction(st, now)
     st.cnt[C_DRAG] += 1
     if st.sleep and st.g > 0.0:
         sleep_test(st, now)

@@ -48,6 +48,13 @@ DIMENSIONS = (2, 3)
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
 CONTACT_PARAMS = ("frictional", "mu_s")
+CONTACT_ARRAYS = ("fr_partner", "fr_impulse")
+
+
+def contact_arrays(scene, n: int) -> dict:
+    """The frictional contacts' records (core.record_contact), dummies when smooth."""
+    shape = (n, c.FRICTION_SLOTS) if scene.edmd.contacts == "frictional" else (1, 1)
+    return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape)}
 
 
 def contact_params(scene) -> dict:
@@ -182,7 +189,8 @@ class Simulation:
                       head=np.full(ncx * ncy * ncz, -1, np.int64), nrm=np.zeros((32, 3)),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
                       log=np.zeros((max(log_events, 1), 4)),
-                      fl=np.array([float(y_surface), float(y_surface)]), **fb)
+                      fl=np.array([float(y_surface), float(y_surface)]), **fb,
+                      **contact_arrays(scene, n))
         self._assemble(arrays, params, time=0.0, k_drag=1)
         heap_build(self.arr.ev_t, self.arr.heap, self.arr.hpos)
         c.start(self.st)
@@ -244,7 +252,8 @@ class Simulation:
         except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
             raise StateError(f"{path}: not a readable edmd state ({type(exc).__name__}: {exc})")
         missing = [f for f in c.FIELDS if f not in arrays and f not in meta.get("params", {})
-                   and f not in FEEDBACK_ARRAYS + FEEDBACK_PARAMS + CONTACT_PARAMS]
+                   and f not in FEEDBACK_ARRAYS + FEEDBACK_PARAMS + CONTACT_PARAMS
+                   + CONTACT_ARRAYS]
         if scene.fluid.feedback != "none":
             missing += [f for f in FEEDBACK_ARRAYS + ("fb_ring", "fb_ring_ext", "fb_info")
                         if f not in arrays]
@@ -262,6 +271,8 @@ class Simulation:
         # saved before edmd.contacts existed: smooth, which the digest check vouches for
         for key, value in contact_params(scene).items():
             params.setdefault(key, value)
+        for key, value in contact_arrays(scene, len(mobile)).items():
+            arrays.setdefault(key, value)
         if "feedback" not in params and scene.fluid.feedback == "none":
             # saved before the fluid feedback existed: its fields are the dummies
             fb = cls._feedback_setup(scene, sim.width)
