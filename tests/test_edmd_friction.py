@@ -212,3 +212,55 @@ def test_frictional_contacts_with_no_friction_run_as_smooth_ones():
     assert e0 == e1
     for a, b in zip(s0, s1):
         assert np.array_equal(a, b)
+
+
+def _coulomb_angle(psi0, T, mode, q, mu, n=4000):
+    """The angle from the vertical at time T of a grain's centre (g = 1, the line
+    of centres of length 1) that starts at rest on a fixed grain at psi0:
+    rolling without slip, psi'' = sin(psi) / (1 + q); slipping with Coulomb's
+    kinetic friction, psi'' = sin(psi) - mu (cos(psi) - psi'^2) (the normal
+    force per unit mass is cos(psi) - psi'^2); smooth, psi'' = sin(psi).  RK4."""
+    def acc(p, w):
+        if mode == "roll":
+            return math.sin(p) / (1.0 + q)
+        if mode == "smooth":
+            return math.sin(p)
+        return math.sin(p) - mu * (math.cos(p) - w * w)
+    psi, om, dt = psi0, 0.0, T / n
+    for _ in range(n):
+        k1p, k1w = om, acc(psi, om)
+        k2p, k2w = om + 0.5 * dt * k1w, acc(psi + 0.5 * dt * k1p, om + 0.5 * dt * k1w)
+        k3p, k3w = om + 0.5 * dt * k2w, acc(psi + 0.5 * dt * k2p, om + 0.5 * dt * k2w)
+        k4p, k4w = om + dt * k3w, acc(psi + dt * k3p, om + dt * k3w)
+        psi += dt / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        om += dt / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+    return psi
+
+
+@pytest.mark.parametrize("contacts", ["smooth", "frictional"])
+@pytest.mark.parametrize("psi_deg", [30.0, 70.0])
+def test_a_grain_on_a_tilted_support_moves_as_coulombs_law_says(psi_deg, contacts):
+    """A sphere-mass disk (q = 2/5) at rest on one fixed grain, its line of
+    centres psi from the vertical, 1e-6 d off contact, so that its chatter is
+    of elastic, smooth collisions (impact speeds below edmd.elastic_speed).
+    Coulomb's law with mu = 0.5: it rolls where mu >= q tan(psi) / (1 + q)
+    (30 degrees: 0.16) and slips past that friction angle (70 degrees: 0.78).
+    After 0.6 t0 its angle is the law's: frictional contacts roll at 30 and
+    slip at 70 degrees, smooth ones slide without friction.  Tolerance: 2% of
+    the angle swept; the friction acts in impulses every edmd.dt_drag = 0.01,
+    which errs by about dt_drag / T = 1.7% of it (measured: 0.7% and 0.2%)."""
+    psi0, T, q = math.radians(psi_deg), 0.6, 0.4
+    scene = load_scene("saltation-log", ["box.width=10", "grains.size_distribution=monodisperse",
+                                         "grains.mass_model=sphere", "fluid.profile=none",
+                                         f"edmd.contacts={contacts}"])
+    r = 1.0 + 1e-6
+    bed = Bed(np.array([5.0, 5.0 + r * math.sin(psi0)]), np.array([0.0, r * math.cos(psi0)]),
+              np.ones(2), np.array([True, False]), L)
+    sim = Simulation(scene, bed, velocities=(np.zeros(2), np.zeros(2)))
+    sim.advance(T)
+    x, y = c.state_at(sim.st, sim.time)[:2]
+    psi = math.atan2(x[1] - 5.0, y[1])
+    mode = "smooth" if contacts == "smooth" else ("roll" if psi_deg < 45 else "slip")
+    law = _coulomb_angle(psi0, T, mode, q, scene.grains.friction)
+    assert psi - psi0 == pytest.approx(law - psi0, rel=0.02)
+    assert sim.events["speed_elastic"] > 50 and not sim.asleep[1]  # a chatter, awake
