@@ -9,10 +9,13 @@
    t0 per wall second of each engine (its own wall time, the run's set-up
    excluded), the ratio edmd / LIGGGHTS, Q_s, and the wall time each engine
    needs until its Q_s has a 5 % error bar (one run's error bar,
-   analysis.saturation.time_to_relative_error; NaN when the run ends first).
+   analysis.saturation.time_to_relative_error; NaN when the run ends first);
+   and the same for edmd with frictional lasting contacts (edmd.contacts =
+   'frictional') on that bed.
 3. edmd's cost against the bed's depth: wall time per t0 on the default
    sweep's scene with bed.n_grains and twice as many grains (same width), at
-   every u* of the default sweep, the mean over beds of three seeds.
+   every u* of the default sweep, the mean over beds of three seeds; smooth
+   and frictional lasting contacts.
 4. edmd on a hard-sphere gas (hard-sphere-gas, volume fraction 0.3):
    collisions per second at 10,000 and 100,000 spheres; and saltation-log-3d
    side by side as in 2.
@@ -143,6 +146,15 @@ def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
         lg, pd.read_csv(folder / f"{label}-liggghts" / "timeseries.csv")).items()})
     out[f"{label}_speed_ratio_edmd_over_liggghts"] = (out[f"{label}_edmd_sim_t0_per_wall_s"]
                                                       / out[f"{label}_liggghts_sim_t0_per_wall_s"])
+    # edmd with frictional lasting contacts (edmd.contacts), on the same bed
+    fr_scene = edmd_scene.replace(**{"edmd.contacts": "frictional"})
+    f = run_scene(fr_scene, "edmd", folder / f"{label}-edmd-frictional",
+                  bed_file=folder / f"{label}-edmd" / "bed.csv")
+    out.update({f"{label}_edmd_frictional_{k}": v for k, v in _engine_figures(
+        f, pd.read_csv(folder / f"{label}-edmd-frictional" / "timeseries.csv")).items()})
+    out[f"{label}_speed_ratio_edmd_frictional_over_liggghts"] = (
+        out[f"{label}_edmd_frictional_sim_t0_per_wall_s"]
+        / out[f"{label}_liggghts_sim_t0_per_wall_s"])
     out[f"{label}_grains"] = e["n_grains"]
     out[f"{label}_edmd_events"] = e["events"]
     return out
@@ -185,29 +197,34 @@ def feedback_cost(duration: float, folder: Path, engines=("edmd", "liggghts")) -
 
 
 def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
-    """edmd's wall time per t0 at bed.n_grains and twice as many (section 3)."""
+    """edmd's wall time per t0 at bed.n_grains and twice as many (section 3),
+    with smooth lasting contacts (keys depth_*) and frictional ones (keys
+    depth_frictional_*)."""
     spec = load_sweep("default")
     out = {}
-    for prof in spec.profiles:
-        for u in prof.u_star:
-            walls = {}
-            for factor in (1, 2):
-                per = []
-                for seed in seeds:
-                    base = default_sweep_scene(prof.label, u, "edmd")
-                    n = base.bed.n_grains * factor
-                    scene = base.replace(**{"bed.n_grains": n, "bed.seed": seed,
-                                            "run.duration": duration})
-                    with tempfile.TemporaryDirectory() as d:
-                        s = run_scene(scene, "edmd", Path(d))
-                    per.append(s["engine_wall_time_s"] / s["sim_time"])
-                walls[factor] = float(np.mean(per))
-            key = f"depth_{prof.label}_u{u:g}"
-            out[f"{key}_wall_s_per_t0_N"] = walls[1]
-            out[f"{key}_wall_s_per_t0_2N"] = walls[2]
-            out[f"{key}_ratio"] = walls[2] / walls[1]
-            print(f"  depth {prof.label} u*={u:g}: {1000 * walls[1]:.1f} ms/t0 at N, "
-                  f"{1000 * walls[2]:.1f} at 2N (x{walls[2] / walls[1]:.2f})", flush=True)
+    for contacts, prefix in (("smooth", "depth"), ("frictional", "depth_frictional")):
+        for prof in spec.profiles:
+            for u in prof.u_star:
+                walls = {}
+                for factor in (1, 2):
+                    per = []
+                    for seed in seeds:
+                        base = default_sweep_scene(prof.label, u, "edmd")
+                        n = base.bed.n_grains * factor
+                        scene = base.replace(**{"bed.n_grains": n, "bed.seed": seed,
+                                                "run.duration": duration,
+                                                "edmd.contacts": contacts})
+                        with tempfile.TemporaryDirectory() as d:
+                            s = run_scene(scene, "edmd", Path(d))
+                        per.append(s["engine_wall_time_s"] / s["sim_time"])
+                    walls[factor] = float(np.mean(per))
+                key = f"{prefix}_{prof.label}_u{u:g}"
+                out[f"{key}_wall_s_per_t0_N"] = walls[1]
+                out[f"{key}_wall_s_per_t0_2N"] = walls[2]
+                out[f"{key}_ratio"] = walls[2] / walls[1]
+                print(f"  depth {contacts} {prof.label} u*={u:g}: {1000 * walls[1]:.1f} ms/t0 "
+                      f"at N, {1000 * walls[2]:.1f} at 2N (x{walls[2] / walls[1]:.2f})",
+                      flush=True)
     return out
 
 
@@ -353,7 +370,11 @@ def main(argv: list[str] | None = None) -> int:
                       f"LIGGGHTS {figures[f'{label}_liggghts_sim_t0_per_wall_s']:.3g} t0/s "
                       f"(x{figures[f'{label}_speed_ratio_edmd_over_liggghts']:.2f}); "
                       f"to a 5 % error bar: edmd {figures[f'{label}_edmd_wall_s_to_5pc_error']:.3g} s, "
-                      f"LIGGGHTS {figures[f'{label}_liggghts_wall_s_to_5pc_error']:.3g} s", flush=True)
+                      f"LIGGGHTS {figures[f'{label}_liggghts_wall_s_to_5pc_error']:.3g} s; "
+                      f"edmd frictional {figures[f'{label}_edmd_frictional_sim_t0_per_wall_s']:.3g}"
+                      f" t0/s (x{figures[f'{label}_speed_ratio_edmd_frictional_over_liggghts']:.2f}"
+                      f", Q_s {figures[f'{label}_edmd_frictional_mean_flux']:.3g} against "
+                      f"{figures[f'{label}_edmd_mean_flux']:.3g} smooth)", flush=True)
     print("the cost of fluid feedback (wall time per t0 over the imposed fluid's):", flush=True)
     engines = ("edmd",) if args.no_liggghts else ("edmd", "liggghts")
     with tempfile.TemporaryDirectory() as d:

@@ -46,6 +46,30 @@ its fixed bottom is), or when a neighbour that held it wakes (``wake``: a
 cascade through the grains that lose their hold).  In 3D the barrier is not
 computed (the escape leads over the saddle between two supports): grains
 fall asleep only when held and slow.
+
+Static friction (edmd.contacts = 'frictional'; 'smooth', the seed's model, is
+the above and the default).  Two changes, both in the lasting contacts:
+- *At rest.*  A grain whose supports' normals do not hold its load is held
+  when contact forces inside their Coulomb cones (|F_t| <= mu_s F_n, mu_s =
+  edmd.static_friction) with no net torque on it balance the load
+  (``friction_held``: non-negative least squares over the cones' edges, exact
+  in 2D, an inscribed 8-edge cone in 3D).  With no rolling resistance a grain
+  on two supports gains from friction only in a wedge that locks
+  (mu_s tan(alpha) > 1 for normals +-alpha apart from their bisector); a grain
+  with more contacts gains more.
+- *In motion.*  The chatter of a lasting contact is elastic and smooth (the TC
+  model and edmd.elastic_speed), so a grain slid along its supports without
+  friction.  Now the normal impulses of each pair's elastic collisions are
+  summed between drag updates (``record_contact``: that is N dt), and at the
+  update the pair gets a tangential impulse against its slip at the contact
+  point, at most mu_s N dt and at most what stops the slip (``contact_friction``):
+  Coulomb's law in impulses every edmd.dt_drag, so that a grain on a tilted
+  support rolls, or slips past its friction angle, as the law says
+  (tests/test_edmd_friction.py).  Friction drains a chatter's energy, so a
+  chatter can stall the clock where the smooth one would not: a grain whose
+  elastic collisions come 16 in a row within collapse_interval falls asleep
+  when it is slow or its partner is static, and at the next drag update it
+  wakes again unless it is held (``stalled``).
 """
 from __future__ import annotations
 
@@ -107,6 +131,8 @@ GRAIN_INTS = (
                                           # partner's count when predicted
     "heap", "hpos",        # the queue (pycoupling.edmd.queue)
     "stack",               # scratch list
+    "stalled",             # frictional contacts: fell asleep in a stalled chatter since
+                           #  the last drag update (its hold is checked there)
 )
 OTHER_ARRAYS = (
     "awake",               # the awake mobile grains (the first cnt[C_NAWAKE])
@@ -1181,8 +1207,16 @@ def process_collision(st, i, j, now):
         # (Newton's cradle, finite); past STALL_COLLISIONS in a row the clock has
         # stalled, which is a collapse too
         vs = st.v_sleep
-        if st.g > 0.0 and static_j and vxi * vxi + vyi * vyi + vzi * vzi <= vs * vs:
+        slow = vxi * vxi + vyi * vyi + vzi * vzi <= vs * vs
+        # with frictional contacts also a slow grain with a mobile partner (friction
+        # drains the chatter's energy, so that slow grains in lasting contact chatter
+        # ever faster) and a fast one between static grains (in a slot between two
+        # of them it bounces from one to the other at no time, which a model of
+        # lasting contacts must not do); its hold is checked at the next drag update
+        if st.g > 0.0 and ((static_j and slow) or (st.frictional and (static_j or slow))):
             fall_asleep(st, i, now)
+            if st.frictional:
+                st.stalled[i] = 1
             return
         if st.short[i] >= STALL_COLLISIONS:
             st.cnt[C_STATUS] = ST_STALL
@@ -1316,6 +1350,12 @@ def drag_and_sleep(st, now, dt, apply_drag):
                             st.fb_n, st.fb_cells, st.fb_ext, True)
     if st.frictional:
         contact_friction(st, now)
+        for i in range(len(st.x)):
+            # a grain put to sleep by a stalled chatter wakes unless it is held
+            if st.stalled[i] != 0:
+                st.stalled[i] = 0
+                if st.asleep[i] == ASLEEP and pocket(st, i, now, False) < 0.0:
+                    wake(st, i, now)
     st.cnt[C_DRAG] += 1
     if st.sleep and st.g > 0.0:
         sleep_test(st, now)

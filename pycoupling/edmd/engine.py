@@ -48,13 +48,14 @@ DIMENSIONS = (2, 3)
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
 CONTACT_PARAMS = ("frictional", "mu_s")
-CONTACT_ARRAYS = ("fr_partner", "fr_impulse")
+CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled")
 
 
 def contact_arrays(scene, n: int) -> dict:
     """The frictional contacts' records (core.record_contact), dummies when smooth."""
     shape = (n, c.FRICTION_SLOTS) if scene.edmd.contacts == "frictional" else (1, 1)
-    return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape)}
+    return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape),
+            "stalled": np.zeros(n, np.int64)}
 
 
 def contact_params(scene) -> dict:
