@@ -264,3 +264,50 @@ def test_a_grain_on_a_tilted_support_moves_as_coulombs_law_says(psi_deg, contact
     law = _coulomb_angle(psi0, T, mode, q, scene.grains.friction)
     assert psi - psi0 == pytest.approx(law - psi0, rel=0.02)
     assert sim.events["speed_elastic"] > 50 and not sim.asleep[1]  # a chatter, awake
+
+
+def _slot(*sets):
+    """A grain moving at 0.1 sqrt(g d) along the line between two fixed grains
+    that touch it on either side (centres 1 d from it, at its height): with
+    elastic collisions it bounces from one to the other at no time."""
+    scene = load_scene("saltation-log", ["box.width=10", "grains.size_distribution=monodisperse",
+                                         "grains.mass_model=disk", "fluid.profile=none", *sets])
+    bed = Bed(np.array([4.0, 6.0, 5.0]), np.array([0.5, 0.5, 0.5]), np.ones(3),
+              np.array([True, True, False]), L)
+    return Simulation(scene, bed, velocities=(np.array([0.0, 0.0, 0.1]), np.zeros(3)))
+
+
+def test_a_stalled_chatter_sleeps_where_the_smooth_one_stalls_the_clock():
+    """The slot: smooth contacts stall the clock (the seed's model puts only a
+    slow grain to sleep there); frictional ones put the grain to sleep at once,
+    and it stays asleep at the drag updates that follow, since it is held (two
+    opposite normals: the smooth test's boundary case, which it counts as held;
+    and a wedge of 90 degrees, which locks for any mu > 0)."""
+    smooth = _slot()
+    with pytest.raises(Exception, match="stalled"):
+        smooth.advance(0.05)
+    held = _slot("edmd.contacts=frictional")
+    held.advance(0.05)
+    assert held.asleep[2] and held.events["sleep"] == 1 and held.events["wake"] == 0
+
+
+@pytest.mark.parametrize("stalled", [True, False])
+def test_a_grain_put_to_sleep_by_a_stall_wakes_at_the_next_drag_update_unless_held(stalled):
+    """A grain asleep on a single support off its top (no mu holds it): at the
+    next drag update it wakes when a stalled chatter put it to sleep (its flag
+    set), and stays asleep otherwise (the sleep test's own grains are held when
+    they fall asleep, and only hits and lost supports wake them).  Woken at rest
+    in exact contact, its chatter stalls again at once and it falls asleep
+    again: such a grain stays where it is, checked at every drag update, until
+    its supports change (the seed's rule keeps it asleep for good)."""
+    bed = Bed(np.array([5.0, 5.3]), np.array([0.0, math.sqrt(1 - 0.09)]), np.ones(2),
+              np.array([True, False]), L)
+    scene = load_scene("saltation-log", ["box.width=10", "grains.size_distribution=monodisperse",
+                                         "grains.mass_model=disk", "fluid.profile=none",
+                                         "edmd.contacts=frictional"])
+    sim = _at_rest(scene, bed)
+    c.fall_asleep(sim.st, 1, 0.0)
+    sim.arr.stalled[1] = 1 if stalled else 0
+    sim.advance(0.015)
+    assert sim.events["wake"] == (1 if stalled else 0)
+    assert sim.asleep[1]
