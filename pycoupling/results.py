@@ -68,7 +68,7 @@ from analysis.exhaustion import bed_exhaustion
 from analysis.saturation import detect_saturation
 from analysis.stats import blocking_error
 
-from .bed import Bed, overlaps, read_bed
+from .bed import Bed, band_fraction, bed_surface_height, overlaps, read_bed
 from .errors import PathError, StateError
 from .scene import IDENTITY_DEFAULTS, Scene
 from .snapshots import (SNAPSHOT_DIR, Snapshot, append_series, drop_after, read_snapshot,
@@ -537,3 +537,26 @@ def final_bed(folder: Path) -> tuple[Bed, float]:
                          f"({len(bad)} overlapping pairs; at most 1e-9 d in a bed): soft "
                          "contacts overlap, so take the bed from an edmd run")
     return bed, t
+
+
+def bed_compaction(folder: Path) -> dict:
+    """How the bed of the run in `folder` compacted: its surface y_s and the
+    solid fraction 1-5 d below it (pycoupling.bed.band_fraction) at the start
+    (bed.csv) and at the last snapshot, the surface's sink and the fraction's
+    change.  StateError without a bed file or a snapshot."""
+    folder = Path(folder)
+    times = read_times(folder / SNAPSHOT_DIR)
+    if not (folder / BED_FILE).exists() or not times:
+        raise StateError(f"{folder}: no {BED_FILE} or no snapshots (run it with "
+                         "run.snapshot_interval > 0)")
+    start = read_bed(folder / BED_FILE)
+    _, t, name = times[-1]
+    end = read_snapshot(folder / SNAPSHOT_DIR / name, t)
+    out = {"t": float(t)}
+    for label, y, d in (("start", start.y, start.diameter), ("end", end.y, end.diameter)):
+        y_s = bed_surface_height(y, d, start.width, depth=start.depth)
+        out[f"surface_{label}"] = y_s
+        out[f"phi_{label}"] = band_fraction(y, d, start.width, start.depth, y_s)
+    out["sink"] = out["surface_start"] - out["surface_end"]
+    out["phi_change"] = out["phi_end"] - out["phi_start"]
+    return out

@@ -1,11 +1,14 @@
-"""The bed's compaction measure (analysis.compaction): the band's solid fraction
-against lattices whose fraction is exact, and a run folder's record."""
+"""The bed's compaction measure (pycoupling.bed.band_fraction,
+pycoupling.results.bed_compaction): the band's solid fraction against lattices
+whose fraction is exact, and a run folder's record."""
 import math
 
 import numpy as np
 import pytest
 
-from analysis.compaction import band_fraction, bed_compaction
+from pycoupling.bed import band_fraction
+from pycoupling.errors import StateError
+from pycoupling.results import bed_compaction
 from pycoupling.runner import run_scene
 from pycoupling.scene import load_scene
 
@@ -38,7 +41,7 @@ def test_a_run_records_its_bed_at_the_start_and_at_its_last_snapshot(tmp_path):
     assert rec["sink"] == pytest.approx(rec["surface_start"] - rec["surface_end"])
     # a deposition bed of disks: between the square (0.785) and the hexagonal (0.907) packing
     assert 0.75 < rec["phi_start"] < 0.91 and 0.75 < rec["phi_end"] < 0.91
-    with pytest.raises(ValueError, match="no snapshots"):
+    with pytest.raises(StateError, match="no snapshots"):
         quiet = load_scene("saltation-log", ["bed.n_grains=120", "box.width=20",
                                              "run.duration=1", "fluid.u_star=0.5"])
         run_scene(quiet, "edmd", tmp_path / "quiet")

@@ -23,8 +23,10 @@ from .checks import check_bed, overlaps
 from .cost import check_deposition_time, deposition_seconds
 from .files import BED_HEADER, BED_HEADER_3D, read_bed, write_bed
 from .grains import Bed, sample_diameters
-from .surface import bed_surface_height, solid_fraction_profile, sphere_fraction_profile
+from .surface import (COMPACTION_BAND, band_fraction, bed_surface_height,
+                      solid_fraction_profile, sphere_fraction_profile)
 
-__all__ = ["BED_HEADER", "BED_HEADER_3D", "Bed", "bed_surface_height", "build_bed",
+__all__ = ["BED_HEADER", "BED_HEADER_3D", "COMPACTION_BAND", "Bed", "band_fraction",
+           "bed_surface_height", "build_bed",
            "check_bed", "check_deposition_time", "deposition_seconds", "overlaps", "read_bed",
            "sample_diameters", "solid_fraction_profile", "sphere_fraction_profile", "write_bed"]

@@ -109,3 +109,25 @@ def sphere_fraction_profile(y, a, area, heights):
             if c > 0:
                 phi[k] += math.pi * c
     return phi / area
+
+
+#: the band below the bed surface y_s (d) whose solid fraction measures a bed's compaction
+COMPACTION_BAND = (1.0, 5.0)
+
+
+def band_fraction(y, diameter, width: float, depth: float | None, surface: float,
+                  band: tuple[float, float] = COMPACTION_BAND, resolution: float = 0.01) -> float:
+    """The solid fraction averaged over the heights [surface - band[1],
+    surface - band[0]], resolution apart: the covered fraction of the line
+    (2D, depth None) or of the plane L D (3D) at each height.  Why this band:
+    a deposition bed shaken by the flow compacts, by how much depends on its
+    lasting contacts (a frictionless packing towards random close packing),
+    and 1 d below the surface leaves out the rough top, where grains come and go."""
+    y = np.asarray(y, float)
+    a = 0.5 * np.asarray(diameter, float)
+    heights = np.arange(surface - band[1], surface - band[0], resolution)
+    if depth is None:
+        phi = solid_fraction_profile(y, a, width, heights)
+    else:
+        phi = sphere_fraction_profile(y, a, width * depth, heights)
+    return float(np.mean(phi))

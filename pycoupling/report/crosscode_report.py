@@ -1,7 +1,7 @@
 """The report section 'Why the engines differ' of a sweep, from the points of
 its [study.matched] and [study.hard_limit] (pycoupling.crosscode) in
 plan.json and their run folders: tables verdict.csv, verdict_beds.csv,
-hard_limit.csv, timestep_check.csv, matched.csv, grains_matched.csv; figures
+hard_limit.csv, timestep_check.csv, matched.csv, grains_matched.csv, compaction.csv; figures
 figures/hard_limit.png, figures/matched_ratio.png, figures/grains_matched_*.png.
 
 Order of ``crosscode_section``:
@@ -19,7 +19,9 @@ Order of ``crosscode_section``:
    the same profile measured;
 4. the grain statistics of the snapshot runs (analysis.grain_stats, over
    each run's last `window` t0);
-5. tables, figures and text.  Every finished run counts, saturated or not
+5. the beds' compaction over the hard-limit runs with a final snapshot
+   (pycoupling.results.bed_compaction);
+6. tables, figures and text.  Every finished run counts, saturated or not
    (120 t0 runs of this box rarely reach n_eff = 20); the scatter between
    beds is what makes the error bars honest, and the tables say how many
    runs were saturated.
@@ -35,13 +37,14 @@ import pandas as pd
 
 from analysis.crosscode import (bed_scatter_fraction, ratio, timestep_check, why_they_differ,
                                 widened)
+from analysis.hard_limit import extrapolate_hard_limit
 from analysis.crosscode_charts import hard_limit_chart, matched_ratio_chart
 from analysis.grain_charts import mode_share_chart, velocity_pdf_chart
 from analysis.replicas import CONFIDENCE, combine_replicas
 
 from ..crosscode import (CROSSCODE_STUDIES, HARD_LIMIT, LIGGGHTS, MATCHED, MATCHED_VARIANT,
                          OWN, PAIR, REPLICA, SNAPSHOTS, TIMESTEP)
-from ..results import read_summary, write_atomic
+from ..results import bed_compaction, has_snapshots, read_summary, write_atomic
 from ..sweepplan import SweepPlan
 from .grain_report import grain_statistics
 from .markdown import fmt, md_table
@@ -413,6 +416,67 @@ def _grains_part(out: Path, frame: pd.DataFrame, fig_dir: Path) -> tuple:
     return lines, figures
 
 
+def _compaction_part(out: Path, frame: pd.DataFrame) -> tuple:
+    """The beds' compaction over the runs of [study.hard_limit] that have a
+    snapshot at their end (analysis.compaction): per profile and variant (edmd)
+    or t_contact (LIGGGHTS), the solid fraction 1-5 d below the surface at the
+    start and the end and the surface's sink, over the beds; LIGGGHTS' hard
+    limit of both, extrapolated from the means over beds per t_contact as its
+    Q_s is (analysis.hard_limit, the beds' standard errors as weights).
+    Table compaction.csv."""
+    hl = frame[(frame["study"] == HARD_LIMIT) & (frame["role"] == REPLICA)
+               & (frame["state"] == "done")]
+    rows = []
+    for _, p in hl.drop_duplicates("hash").iterrows():
+        folder = out / "runs" / p["folder"]
+        if not has_snapshots(folder):
+            continue
+        c = bed_compaction(folder)
+        rows.append({"profile": p["profile"], "u_star": p["u_star"], "engine": p["engine"],
+                     "variant": p["label"], "t_contact": p["x"] if p["engine"] == LIGGGHTS
+                     else math.nan, "seed": int(p["y"]), **c})
+    if not rows:
+        return [], []
+    runs = pd.DataFrame(rows)
+    table = []
+    for (profile, u, engine, variant, t), g in runs.groupby(
+            ["profile", "u_star", "engine", "variant", "t_contact"], dropna=False, sort=False):
+        row = {"profile": profile, "u_star": u, "engine": engine,
+               "variant": variant if engine != LIGGGHTS else f"t_contact = {t:g}",
+               "t_contact": t, "beds": len(g), "t_end": float(g["t"].mean())}
+        for col in ("phi_start", "phi_end", "sink"):
+            v = g[col].to_numpy(float)
+            row[col] = float(v.mean())
+            row[f"{col}_err"] = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 \
+                else math.nan
+        table.append(row)
+    table = pd.DataFrame(table)
+    for (profile, u), g in table[table["engine"] == LIGGGHTS].groupby(["profile", "u_star"]):
+        row = {"profile": profile, "u_star": u, "engine": LIGGGHTS,
+               "variant": "hard limit", "t_contact": 0.0, "beds": int(g["beds"].min()),
+               "t_end": float(g["t_end"].mean())}
+        for col in ("phi_end", "sink"):
+            try:
+                lim = extrapolate_hard_limit(g["t_contact"], g[col], g[f"{col}_err"])
+                row[col], row[f"{col}_err"] = lim.value, lim.error
+            except ValueError:  # fewer than 3 durations, or an error bar of 0 or NaN
+                row[col], row[f"{col}_err"] = math.nan, math.nan
+        table = pd.concat([table, pd.DataFrame([row])], ignore_index=True)
+    write_atomic(out / "compaction.csv", table.to_csv(index=False, float_format="%.6g"))
+    lines = ["### The bed's compaction under the flow", "",
+             "The solid fraction between 1 and 5 d below the bed surface y_s at the start and "
+             "at the end of each run of [study.hard_limit] that has a snapshot there, and how "
+             "far y_s sank (pycoupling.results.bed_compaction; means over beds, standard errors between "
+             "them). A frictionless packing shaken by the flow compacts, a frictional one "
+             "keeps its looser packing: edmd.contacts = 'frictional' is judged by LIGGGHTS' "
+             "hard limit, extrapolated as its Q_s is. Table `compaction.csv`.", ""]
+    lines.append(md_table(table, ["profile", "u_star", "engine", "variant", "beds", "t_end",
+                                  "phi_start", "phi_end", "phi_end_err", "sink", "sink_err"],
+                          ["profile", "u*", "engine", "variant", "beds", "t (t0)",
+                           "phi at start", "phi at end", "err", "sink (d)", "err"]))
+    return lines, []
+
+
 def _cost(frame: pd.DataFrame, table: pd.DataFrame) -> list[str]:
     """The run time spent on each study's own runs (shared flux-law runs not counted)."""
     parts = []
@@ -444,7 +508,8 @@ def crosscode_section(out: str | Path, table: pd.DataFrame, plan: SweepPlan,
     lines += _cost(frame, table)
     figures = []
     for part in (_verdict_part(out, frame, fig_dir, found),
-                 _matched_part(out, frame, found, fig_dir), _grains_part(out, frame, fig_dir)):
+                 _matched_part(out, frame, found, fig_dir), _grains_part(out, frame, fig_dir),
+                 _compaction_part(out, frame)):
         lines += part[0]
         figures += part[1]
     for caption, path in figures:
