@@ -162,7 +162,9 @@ def heap_study(out: str | Path, scene_source: str | Path = "heap",
     result["scene"] = base.to_dict()
     write_atomic(out / "heap.json", json.dumps(result, indent=1, default=_json))
     write_atomic(out / "heap.md", markdown(result))
-    first = table[(table["seed"] == seeds[0]) & ((table["label"] == "edmd smooth") | np.isclose(
+    # the first bed's heaps: edmd's (not the matched twins) and LIGGGHTS' at each t_contact
+    edmd_own = (table["engine"] == "edmd") & ~table["label"].str.contains("matched")
+    first = table[(table["seed"] == seeds[0]) & (edmd_own | np.isclose(
         table["timestep_fraction"], base.liggghts.timestep_fraction))]
     heap_chart([_panel(Path(f), base, label) for f, label in zip(first["folder"], first["label"])],
                out / "heap.png", f"{base.name}, bed seed {seeds[0]}: the heaps at rest")

@@ -136,7 +136,7 @@ def test_bad_sweep_files_name_the_key(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["default", "large", "size", "depth-relaxed", "quick",
-                                  "feedback", "feedback-depth"])
+                                  "feedback", "feedback-depth", "friction"])
 def test_shipped_sweeps_plan(name):
     assert name in shipped_sweeps()
     spec = load_sweep(name)
@@ -150,6 +150,26 @@ def test_shipped_sweeps_plan(name):
                       if r.study not in ("accuracy", "stability", "matched", "hard_limit")]
                       ).value_counts()
     assert (keys == 2).all()
+
+
+@pytest.mark.parametrize("name, dims", [("friction", 2), ("friction-3d", 3)])
+def test_the_friction_sweeps_run_both_contact_models_on_the_hard_limits_beds(name, dims):
+    """Every bed of [study.hard_limit] has LIGGGHTS at three t_contact and edmd
+    with smooth and frictional lasting contacts, each with its own and the
+    matched collision rule, with a snapshot at the end (for the compaction)."""
+    runs = plan(load_sweep(name))  # the hard limit's first t_contact and edmd's own
+    assert {r.scene.dimensions for r in runs} == {dims}  # rule are the flux-law runs
+    by_bed = {}
+    for r in runs:
+        key = (r.profile, r.scene.bed.seed)
+        what = (r.engine, r.scene.liggghts.t_contact if r.engine == "liggghts" else
+                (r.scene.edmd.contacts, r.scene.edmd.match))
+        by_bed.setdefault(key, set()).add(what)
+        assert r.scene.run.snapshot_interval == r.scene.run.duration
+    for key, what in by_bed.items():
+        assert {w for w in what if w[0] == "edmd"} == {
+            ("edmd", (c, m)) for c in ("smooth", "frictional") for m in ("none", "liggghts")}
+        assert {w[1] for w in what if w[0] == "liggghts"} >= {0.01, 0.005, 0.0025}
 
 
 # -- tiny sweeps on the real engines -------------------------------------------
