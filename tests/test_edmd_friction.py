@@ -167,7 +167,8 @@ def _energy(sim, scene):
     x, y, z, vx, vy, vz = c.state_at(sim.st, sim.time)
     a, m, q = sim.arr.a, sim.arr.m, scene.inertia_factor
     spin2 = sim.arr.w ** 2 + sim.arr.wx ** 2 + sim.arr.wy ** 2
-    e = 0.5 * m * (vx ** 2 + vy ** 2 + vz ** 2) + 0.5 * q * m * a ** 2 * spin2 + m * scene.box.gravity * y
+    e = (0.5 * m * (vx ** 2 + vy ** 2 + vz ** 2) + 0.5 * q * m * a ** 2 * spin2
+         + m * scene.box.gravity * y)
     return float(np.sum(e[sim.mobile]))
 
 

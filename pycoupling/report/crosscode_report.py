@@ -466,9 +466,9 @@ def _compaction_part(out: Path, frame: pd.DataFrame) -> tuple:
     lines = ["### The bed's compaction under the flow", "",
              "The solid fraction between 1 and 5 d below the bed surface y_s at the start and "
              "at the end of each run of [study.hard_limit] that has a snapshot there, and how "
-             "far y_s sank (pycoupling.results.bed_compaction; means over beds, standard errors between "
-             "them). A frictionless packing shaken by the flow compacts, a frictional one "
-             "keeps its looser packing: edmd.contacts = 'frictional' is judged by LIGGGHTS' "
+             "far y_s sank (pycoupling.results.bed_compaction; means over beds, standard "
+             "errors between them). A frictionless packing shaken by the flow compacts, a "
+             "frictional one keeps its looser packing: edmd.contacts = 'frictional' is judged by LIGGGHTS' "
              "hard limit, extrapolated as its Q_s is. Table `compaction.csv`.", ""]
     lines.append(md_table(table, ["profile", "u_star", "engine", "variant", "beds", "t_end",
                                   "phi_start", "phi_end", "phi_end_err", "sink", "sink_err"],
