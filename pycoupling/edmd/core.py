@@ -131,8 +131,6 @@ GRAIN_INTS = (
                                           # partner's count when predicted
     "heap", "hpos",        # the queue (pycoupling.edmd.queue)
     "stack",               # scratch list
-    "stalled",             # frictional contacts: fell asleep in a stalled chatter since
-                           #  the last drag update (its hold is checked there)
 )
 OTHER_ARRAYS = (
     "awake",               # the awake mobile grains (the first cnt[C_NAWAKE])
@@ -153,6 +151,9 @@ OTHER_ARRAYS = (
                                  #  lasting collisions since the last drag update and
                                  #  their normal impulses, (n, FRICTION_SLOTS) (dummies
                                  #  (1, 1) with smooth contacts)
+    "stalled",             # frictional contacts: per grain, 1 if it fell asleep in a
+                           #  stalled chatter since the last drag update (its hold is
+                           #  checked there)
 )
 PARAMS = (
     "dims",                # (0.0, 0.0) in 2D, (0.0, 0.0, 0.0) in 3D: see is3d

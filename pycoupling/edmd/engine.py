@@ -52,7 +52,8 @@ CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled")
 
 
 def contact_arrays(scene, n: int) -> dict:
-    """The frictional contacts' records (core.record_contact), dummies when smooth."""
+    """The frictional contacts' records (core.record_contact; dummies when
+    smooth) and the stalled grains' flags (core.process_collision)."""
     shape = (n, c.FRICTION_SLOTS) if scene.edmd.contacts == "frictional" else (1, 1)
     return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape),
             "stalled": np.zeros(n, np.int64)}
