@@ -115,7 +115,7 @@ def default_sweep_scene(profile: str, u_star: float, engine: str, extra: dict | 
     on the deposition bed (bed.relax = 0): the relaxation prepares a bed and is not
     the engines' speed, and both engines of a side-by-side run start from one bed
     file, which a relaxing run would relax again."""
-    spec = load_sweep("default")
+    spec = load_sweep("seed")
     prof = next(p for p in spec.profiles if p.label == profile)
     sets = {**spec.common, **prof.overrides, **spec.per_engine.get(engine, {}),
             **(extra or {}), "fluid.u_star": u_star, "bed.relax": 0.0}
@@ -200,7 +200,7 @@ def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
     """edmd's wall time per t0 at bed.n_grains and twice as many (section 3),
     with smooth lasting contacts (keys depth_*) and frictional ones (keys
     depth_frictional_*)."""
-    spec = load_sweep("default")
+    spec = load_sweep("seed")
     out = {}
     for contacts, prefix in (("smooth", "depth"), ("frictional", "depth_frictional")):
         for prof in spec.profiles:
