@@ -4,7 +4,7 @@
    collisions only) at 2,000 and 20,000 disks.
 2. Both engines side by side, each scene on the very same bed (edmd builds
    it, LIGGGHTS reads it), LIGGGHTS on one rank with its default settings:
-   the default sweep's scene at log u* = 0.45 and 0.6 and parabolic u* = 2.0
+   the seed sweep's scene (imposed fluid) at log u* = 0.45 and 0.6 and parabolic u* = 2.0
    and 2.5, and saltation-log at its default size.  For each: the simulated
    t0 per wall second of each engine (its own wall time, the run's set-up
    excluded), the ratio edmd / LIGGGHTS, Q_s, and the wall time each engine
@@ -12,16 +12,16 @@
    analysis.saturation.time_to_relative_error; NaN when the run ends first);
    and the same for edmd with frictional lasting contacts (edmd.contacts =
    'frictional') on that bed.
-3. edmd's cost against the bed's depth: wall time per t0 on the default
+3. edmd's cost against the bed's depth: wall time per t0 on the seed
    sweep's scene with bed.n_grains and twice as many grains (same width), at
-   every u* of the default sweep, the mean over beds of three seeds; smooth
+   every u* of the seed sweep, the mean over beds of three seeds; smooth
    and frictional lasting contacts.
 4. edmd on a hard-sphere gas (hard-sphere-gas, volume fraction 0.3):
    collisions per second at 10,000 and 100,000 spheres; and saltation-log-3d
    side by side as in 2.
 5. LIGGGHTS alone (pycoupling.liggghts.bench): particle-steps per second on
    1 and 2 ranks, and our own overhead.
-6. Where edmd's cost goes over a bed: on the default sweep's log bed at
+6. Where edmd's cost goes over a bed: on the seed sweep's log bed at
    u* = 0.45, with bed.n_grains and twice as many grains, per band of height
    below the bed surface: the grains in it, the share of them awake, and their
    changes of motion (collisions, drag kicks, falling asleep, waking) per grain
@@ -72,7 +72,7 @@ from .scene import load_scene
 from .snapshots import read_snapshots
 from .sweepfile import load_sweep
 
-#: the side-by-side points: (profile of the default sweep, u*)
+#: the side-by-side points: (profile of the seed sweep, u*)
 SIDE_BY_SIDE = (("log", 0.45), ("log", 0.6), ("parabolic", 2.0), ("parabolic", 2.5))
 
 
@@ -110,9 +110,10 @@ def sphere_gas_collisions_per_second(n: int, collisions: int) -> dict:
             f"edmd_sphere_gas_N{n}_collisions": coll}
 
 
-def default_sweep_scene(profile: str, u_star: float, engine: str, extra: dict | None = None):
-    """The default sweep's scene of one profile at u*, with its engine's settings,
-    on the deposition bed (bed.relax = 0): the relaxation prepares a bed and is not
+def seed_sweep_scene(profile: str, u_star: float, engine: str, extra: dict | None = None):
+    """The seed sweep's scene (seed.toml, the imposed fluid: the speed figures'
+    scenes since before fluid feedback) of one profile at u*, with its engine's
+    settings, on the deposition bed (bed.relax = 0): the relaxation prepares a bed and is not
     the engines' speed, and both engines of a side-by-side run start from one bed
     file, which a relaxing run would relax again."""
     spec = load_sweep("seed")
@@ -209,7 +210,7 @@ def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
                 for factor in (1, 2):
                     per = []
                     for seed in seeds:
-                        base = default_sweep_scene(prof.label, u, "edmd")
+                        base = seed_sweep_scene(prof.label, u, "edmd")
                         n = base.bed.n_grains * factor
                         scene = base.replace(**{"bed.n_grains": n, "bed.seed": seed,
                                                 "run.duration": duration,
@@ -299,7 +300,7 @@ def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> di
     figures and the chart."""
     warm, duration = 10.0, (5.0 if quick else 20.0)
     tables, out = {}, {}
-    base = default_sweep_scene("log", 0.45, "edmd")
+    base = seed_sweep_scene("log", 0.45, "edmd")
     for factor in (1, 2):
         scene = base.replace(**{"bed.n_grains": base.bed.n_grains * factor})
         t = cost_by_depth(scene, warm, duration)
@@ -315,7 +316,7 @@ def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> di
               f"{deep['share'].sum():.0%} of the changes", flush=True)
     soft = None
     if liggghts:
-        base = default_sweep_scene("log", 0.45, "liggghts")
+        base = seed_sweep_scene("log", 0.45, "liggghts")
         scene = base.replace(**{"bed.n_grains": base.bed.n_grains * 2,
                                 "run.duration": warm + duration, "run.snapshot_interval": 0.5})
         with tempfile.TemporaryDirectory() as d:
@@ -327,7 +328,7 @@ def where_the_cost_goes(out_dir: Path, quick: bool, liggghts: bool = True) -> di
         key = f"cost_by_depth_log_u0.45_N{scene.bed.n_grains}_liggghts_faster_share"
         out[key] = soft.tolist()
     cost_by_depth_chart(tables, out_dir / "cost_by_depth.png",
-                        "the default sweep's log bed at u* = 0.45 (deposition beds)",
+                        "the seed sweep's log bed at u* = 0.45 (deposition beds)",
                         soft_faster=soft)
     return out
 
@@ -351,8 +352,8 @@ def main(argv: list[str] | None = None) -> int:
               "collisions/s", flush=True)
     if not args.no_liggghts:
         duration = 30.0 if args.quick else 120.0
-        points = [(f"{p}_u{u:g}", default_sweep_scene(p, u, "edmd", {"run.duration": duration}),
-                   default_sweep_scene(p, u, "liggghts", {"run.duration": duration}))
+        points = [(f"{p}_u{u:g}", seed_sweep_scene(p, u, "edmd", {"run.duration": duration}),
+                   seed_sweep_scene(p, u, "liggghts", {"run.duration": duration}))
                   for p, u in SIDE_BY_SIDE]
         # saltation-log at its default size, at the issue's u* (0.3, its default, is near threshold)
         salt = {"run.duration": 30.0 if args.quick else 100.0, "grains.mass_model": "sphere",

@@ -148,12 +148,12 @@ def test_the_shipped_feedback_sweep_plans_both_engines_as_cross_code_pairs():
     assert set(frame[frame["feedback"] == "none"]["profile"]) == {"log", "parabolic"}
     assert (frame["ranks"] == 1).all()
     # the imposed and the feedback runs start from the same deposited beds, the imposed
-    # fluid's relaxed first as in the default sweep, whose own scenes (and runs) they are
+    # fluid's relaxed first as in the seed sweep, whose own scenes (and runs) they are
     scenes = {(r.profile, r.bed_seed): r.scene for r in runs if r.engine == "edmd"}
     a, b = scenes[("log", 1)], scenes[("log-feedback", 1)]
     assert (a.grains, a.box, a.bottom) == (b.grains, b.box, b.bottom)
     assert (a.bed.relax, b.bed.relax) == (40.0, 0.0) and dataclasses.replace(a.bed, relax=0.0) == b.bed
-    default = {r.hash for r in plan(load_sweep("default"))}
+    default = {r.hash for r in plan(load_sweep("seed"))}
     imposed = [r for r in runs if r.scene.fluid.feedback == "none"]
     assert len(imposed) == 48 and all(r.hash in default for r in imposed)
 

@@ -135,7 +135,7 @@ def test_bad_sweep_files_name_the_key(tmp_path):
         plan(load_sweep(p))
 
 
-@pytest.mark.parametrize("name", ["default", "large", "size", "depth-relaxed", "quick",
+@pytest.mark.parametrize("name", ["default", "seed", "large", "size", "depth-relaxed", "quick",
                                   "feedback", "feedback-depth", "friction"])
 def test_shipped_sweeps_plan(name):
     assert name in shipped_sweeps()
