@@ -137,6 +137,12 @@ class Relaxation:
         return self.t_start + self.time * math.log(abs(self.amplitude) / tolerance)
 
 
+#: the fewest independent samples a plateau needs (criterion (b)); a sweep may ask
+#: fewer ([continuation] min_samples), never below MIN_SAMPLES_FLOOR: a plateau of n
+#: independent samples is 2 n correlation times long, and one of about 10 or fewer
+#: underestimates its correlation time (the known limit above)
+N_EFF_MIN = 20.0
+MIN_SAMPLES_FLOOR = 10.0
 MAX_EXTRA = 20.0  # extra times are capped at 20 run lengths (and marked rough)
 RELAXATION_Z = 4.0  # a fitted transient counts when its change exceeds 4 standard errors
 
@@ -206,7 +212,7 @@ def _duration_for(fit: Relaxation, q: np.ndarray, t: np.ndarray, dt: float, dura
     return 1.5 * D_new  # the fitted time is uncertain: err on the long side
 
 
-def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = 20.0,
+def detect_saturation(t: np.ndarray, q: np.ndarray, n_eff_min: float = N_EFF_MIN,
                       drift_z: float = 3.0, n_candidates: int = 60,
                       max_cut: float = 0.75, flux_tolerance: float = 1e-4) -> Saturation:
     """Saturation analysis of the series q(t), equally spaced in t; see the

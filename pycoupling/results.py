@@ -65,7 +65,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.exhaustion import bed_exhaustion
-from analysis.saturation import detect_saturation
+from analysis.saturation import N_EFF_MIN, detect_saturation
 from analysis.stats import blocking_error
 
 from .bed import Bed, band_fraction, bed_surface_height, overlaps, read_bed
@@ -468,15 +468,18 @@ def finish_continuation(base: ContinuationBase, engine: str, series: pd.DataFram
 
 
 # -- what a run measured ------------------------------------------------------------
-def run_analysis(folder: Path, series: pd.DataFrame | None = None) -> dict:
+def run_analysis(folder: Path, series: pd.DataFrame | None = None,
+                 min_samples: float = N_EFF_MIN) -> dict:
     """The saturation analysis of a bed run's flux series (analysis.saturation:
-    t_sat, Q_s, Q_s_err, saturated, extra_time, ...) and its bed exhaustion
+    t_sat, Q_s, Q_s_err, saturated, extra_time, ...; a plateau needs
+    min_samples independent samples) and its bed exhaustion
     (analysis.exhaustion, from the snapshots at t >= t_sat, the box width of
     its bed file): bed_exhausted is None, with the reason in
     exhaustion_summary, when fewer than two snapshots lie after the transient."""
     folder = Path(folder)
     series = read_timeseries(folder) if series is None else series
-    sat = detect_saturation(series["t"].to_numpy(float), series["flux"].to_numpy(float))
+    sat = detect_saturation(series["t"].to_numpy(float), series["flux"].to_numpy(float),
+                            n_eff_min=min_samples)
     row = sat.as_row()
     snaps = read_snapshots(folder, t_min=sat.t_sat) if has_snapshots(folder) else []
     if len(snaps) >= 2:

@@ -68,11 +68,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.saturation import continuation_plan
+from analysis.saturation import N_EFF_MIN, continuation_plan
 
 from .bed import check_deposition_time
-from .results import (clear_run, make_folder, read_summary, record_failure, run_state,
-                      write_atomic, write_params)
+from .results import (clear_run, make_folder, read_summary, record_failure, run_analysis,
+                      run_state, write_atomic, write_params)
 from .runner import check_dimensions
 from .scene import Scene, SceneError, check_resources, load_scene
 from .studies import failure_is_outcome, is_continuable, study_points, study_runs
@@ -238,7 +238,8 @@ def execute_continuation(scene: Scene, engine: str, folder: str) -> dict:
 def continuations(spec: SweepSpec, runs: list[RunSpec], runs_dir: Path
                   ) -> list[tuple[RunSpec, float]]:
     """The finished continuable runs that their saturation check (the analysis
-    in their summaries) finds too short, each with how long to continue it:
+    in their summaries, or redone with the sweep's [continuation] min_samples
+    where it is not the default) finds too short, each with how long to continue it:
     analysis.saturation.continuation_plan over the replicas of each point,
     capped at [continuation] max_duration, in whole output intervals.  A run
     whose continuation failed at its present length is not tried again."""
@@ -251,6 +252,8 @@ def continuations(spec: SweepSpec, runs: list[RunSpec], runs_dir: Path
             continue
         summary = read_summary(folder) or {}
         analysis = summary.get("analysis") or {}
+        if spec.continuation.min_samples != N_EFF_MIN:  # the run judged by the sweep's rule
+            analysis = run_analysis(folder, min_samples=spec.continuation.min_samples)
         t_end = float(summary.get("sim_time", math.nan))
         failed_here = any(abs(float(f.get("at", math.nan)) - t_end) <= 1e-9
                           for f in summary.get("continuation_failures", []))
@@ -344,7 +347,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None,
     write_plan(out, spec.name, command, run_rows, point_rows,
                None if spec.continuation is None else
                {"max_duration": spec.continuation.max_duration,
-                "max_rounds": spec.continuation.max_rounds})
+                "max_rounds": spec.continuation.max_rounds,
+                "min_samples": spec.continuation.min_samples})
     result = SweepResult(out, runs, outcomes={row["folder"] for row in run_rows
                                               if row["expected_failure"]})
     todo = []

@@ -16,6 +16,8 @@ A sweep file (shipped ones in pycoupling/sweeps/, used by name):
     [continuation]               # runs that the saturation check finds too short are
     max_duration = 480.0         # continued (t0, a run's total length at most) by
     max_rounds = 3               # what it asks for, in at most max_rounds rounds
+    min_samples = 20             # optional: independent samples a plateau needs to
+                                 # count as saturated (at least 10)
 
     [profile.log]                # one table per profile: base scene and u* values
     scene = "saltation-log"      # a shipped scene name or a TOML path (relative
@@ -55,6 +57,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from analysis.saturation import MIN_SAMPLES_FLOOR, N_EFF_MIN
+
 from .errors import InputError
 from .scene import Scene
 
@@ -86,9 +90,13 @@ class StudyRunSpec:
 @dataclass(frozen=True)
 class Continuation:
     """[continuation]: the cap on a continued run's total length (t0) and on the
-    rounds of continuations; None when the sweep continues nothing."""
+    rounds of continuations, and the fewest independent samples a run's plateau
+    needs to count as saturated (analysis.saturation, criterion (b); the sweep's
+    continuations and its report both judge by it); None when the sweep
+    continues nothing."""
     max_duration: float
     max_rounds: int = 3
+    min_samples: float = N_EFF_MIN
 
 
 @dataclass(frozen=True)
@@ -277,16 +285,21 @@ def replica_seeds(value: Any, key: str) -> int | tuple[int, ...]:
 def _continuation(table: Any) -> Continuation | None:
     if table is None:
         return None
-    if not isinstance(table, dict) or set(table) - {"max_duration", "max_rounds"}:
-        raise SweepError(f"continuation = {table!r}: a table of max_duration (t0) and "
-                         "max_rounds")
+    if not isinstance(table, dict) or set(table) - {"max_duration", "max_rounds", "min_samples"}:
+        raise SweepError(f"continuation = {table!r}: a table of max_duration (t0), "
+                         "max_rounds and min_samples")
     cap = table.get("max_duration")
     if not isinstance(cap, (int, float)) or isinstance(cap, bool) or not cap > 0:
         raise SweepError(f"continuation.max_duration = {cap!r}: a number > 0 (t0)")
     rounds = table.get("max_rounds", 3)
     if not isinstance(rounds, int) or isinstance(rounds, bool) or not 0 <= rounds <= 100:
         raise SweepError(f"continuation.max_rounds = {rounds!r}: an integer in [0, 100]")
-    return Continuation(float(cap), rounds)
+    least = table.get("min_samples", N_EFF_MIN)
+    if not isinstance(least, (int, float)) or isinstance(least, bool) or \
+            not MIN_SAMPLES_FLOOR <= least <= 1000:
+        raise SweepError(f"continuation.min_samples = {least!r}: a number in "
+                         f"[{MIN_SAMPLES_FLOOR:g}, 1000] (independent samples in a plateau)")
+    return Continuation(float(cap), rounds, float(least))
 
 
 def _study_runs(studies: dict, labels: set[str]) -> tuple[StudyRunSpec, ...]:

@@ -1,6 +1,7 @@
 """Sweeps: plans and hashes, then tiny sweeps on the real engines end to end,
 killed half-way and resumed, and with a failing run."""
 import json
+import math
 import os
 import shutil
 import signal
@@ -441,3 +442,61 @@ def test_a_point_without_pairs_is_not_warned_of_different_beds(tmp_path):
     assert len(pairs) == 1 and pairs["counted"].all() and pairs["n_pairs"].iloc[0] == 0
     assert pairs["same_bed"].iloc[0] is None
     assert "Warning" not in _cross_code_text(pairs, None, {})
+
+
+# -- the sweep's own saturation rule ([continuation] min_samples) ---------------------
+def _correlated_run(folder: Path, seed: int = 2) -> None:
+    """A finished run whose flux is stationary AR(1) noise about 1 with a correlation
+    time of 12 t0 over 400 t0 (output every 0.25 t0): about 17 independent samples
+    (n / (2 tau)), 10 to 20 after the Chodera cut, as the default sweep's film runs; its
+    summary holds the default analysis, as a run writes it."""
+    from pycoupling.results import run_analysis
+    rng = np.random.default_rng(seed)
+    n, rho = 1600, math.exp(-0.25 / 12.0)
+    x = np.empty(n)
+    x[0] = 0.0
+    for k in range(1, n):
+        x[k] = rho * x[k - 1] + math.sqrt(1 - rho * rho) * rng.normal()
+    folder.mkdir(parents=True)
+    pd.DataFrame({"t": 0.25 * np.arange(n), "flux": 1.0 + 0.1 * x}).to_csv(
+        folder / "timeseries.csv", index=False)
+    (folder / "summary.json").write_text(json.dumps({"status": "ok", "sim_time": 0.25 * (n - 1)}))
+    summary = {"status": "ok", "sim_time": 0.25 * (n - 1), "analysis": run_analysis(folder)}
+    (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def test_min_samples_is_checked_before_anything_runs(tmp_path):
+    spec = load_sweep(write_sweep(tmp_path, extra="[continuation]\nmax_duration = 4.0\n"))
+    assert spec.continuation.min_samples == 20.0  # analysis.saturation's own default
+    spec = load_sweep(write_sweep(tmp_path, extra="[continuation]\nmax_duration = 4.0\n"
+                                                  "min_samples = 12\n"))
+    assert spec.continuation.min_samples == 12.0
+    for bad in ("5", "true", '"ten"'):  # below 10 a plateau underestimates its own g
+        with pytest.raises(SweepError, match=r"continuation.min_samples = .*\[10, 1000\]"):
+            load_sweep(write_sweep(tmp_path, extra="[continuation]\nmax_duration = 4.0\n"
+                                                      f"min_samples = {bad}\n"))
+
+
+@pytest.mark.parametrize("least, saturated", [(20.0, False), (10.0, True)])
+def test_a_sweep_judges_its_runs_by_its_min_samples(tmp_path, least, saturated):
+    """The same run of 10 to 20 independent samples is too short for the default
+    rule and saturated for a sweep asking 10, in both places that judge it: the
+    sweep's continuations and the report's saturation table (from plan.json)."""
+    from pycoupling.report.runs import saturation_table
+    from pycoupling.sweep import continuations
+    from pycoupling.sweepplan import write_plan
+    extra = f"[continuation]\nmax_duration = 800.0\nmin_samples = {least}\n"
+    spec = load_sweep(write_sweep(tmp_path, engines=("edmd",), extra=extra))
+    runs = plan(spec)[:1]
+    out = tmp_path / "out"
+    _correlated_run(out / "runs" / runs[0].folder_name)
+    default = json.loads((out / "runs" / runs[0].folder_name / "summary.json").read_text())
+    assert 10.0 <= default["analysis"]["n_eff"] < 20.0 and not default["analysis"]["saturated"]
+    todo = continuations(spec, runs, out / "runs")
+    assert (len(todo) == 0) == saturated
+    write_plan(out, spec.name, "test", [], [], {"max_duration": 800.0, "min_samples": least})
+    row = {"folder": runs[0].folder_name, "engine": "edmd", "profile": "log", "u_star": 0.2,
+           "state": "done", "duration": 399.75, "pair_key": "p", "point_key": "q", "bed_sha": "b"}
+    sat = saturation_table(out, pd.DataFrame([row]), 800.0)
+    assert bool(sat["saturated"].iloc[0]) == saturated
+    assert (sat["continuation"].iloc[0] == "saturated") == saturated

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.saturation import continuation_plan, detect_saturation
+from analysis.saturation import N_EFF_MIN, continuation_plan, detect_saturation
 
 from ..results import BED_FILE, read_summary, read_timeseries, run_analysis, run_state
-from ..sweepplan import SweepPlan, read_plan
+from ..sweepplan import PLAN_FILE, SweepPlan, read_plan
 
 
 #: the numeric fields of a run's analysis (pycoupling.results.run_analysis)
@@ -89,6 +89,14 @@ def exclusion(row) -> str:
     return "" if bool(row.get("saturated")) else "not saturated"
 
 
+def min_samples(out: Path) -> float:
+    """The independent samples a run's plateau needs in the sweep folder `out`:
+    its [continuation] min_samples (plan.json), else analysis.saturation's default."""
+    if not (Path(out) / PLAN_FILE).exists():
+        return N_EFF_MIN
+    return float(read_plan(out).continuation.get("min_samples", N_EFF_MIN))
+
+
 def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None = None
                      ) -> pd.DataFrame:
     """`table` (``collect``'s rows) with each finished run's analysis: the one its
@@ -96,7 +104,9 @@ def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None 
     has none), ``exclude`` (``exclusion``), and with max_duration (the sweep's
     continuation cap) what the continuation rule says of it
     (analysis.saturation.continuation_plan: continuation, continue_by; a
-    continuation that failed at the run's present length says so)."""
+    continuation that failed at the run's present length says so).  Where the
+    sweep's min_samples is not the default, every analysis is redone by it."""
+    least = min_samples(out)
     rows = []
     for _, r in table.iterrows():
         row = r.to_dict()
@@ -108,7 +118,8 @@ def saturation_table(out: Path, table: pd.DataFrame, max_duration: float | None 
                             if abs(float(f.get("at", math.nan)) - r["duration"]) <= 1e-9]
                 if failures:  # the sweep does not try it again at this length
                     row["continuation_failed"] = str(failures[-1].get("reason", ""))[:200]
-                analysis = dict(summary.get("analysis") or run_analysis(folder))
+                analysis = dict(summary.get("analysis") or {}) if least == N_EFF_MIN else {}
+                analysis = analysis or run_analysis(folder, min_samples=least)
                 analysis.pop("duration", None)  # the series' span: the run's length is kept
                 row.update(analysis)
             except Exception as exc:  # noqa: BLE001 - a broken run must not stop the report
@@ -150,13 +161,15 @@ def at_planned_length(out: Path, frame: pd.DataFrame) -> pd.DataFrame:
     sweep continues only some of them (the flux-law runs that a study
     shares); the bed-exhaustion fields are left as the whole run's."""
     frame = frame.copy()
+    least = min_samples(out)
     longer = (frame["state"] == "done") & (frame["duration"] > frame["planned_duration"] + 1e-9)
     for i in frame.index[longer]:
         planned = float(frame.at[i, "planned_duration"])
         try:
             series = read_timeseries(Path(out) / "runs" / frame.at[i, "folder"])
             part = series[series["t"] <= planned * (1 + 1e-9)]
-            sat = detect_saturation(part["t"].to_numpy(float), part["flux"].to_numpy(float))
+            sat = detect_saturation(part["t"].to_numpy(float), part["flux"].to_numpy(float),
+                                    n_eff_min=least)
             row = sat.as_row()
         except Exception as exc:  # noqa: BLE001 - a broken run must not stop the report
             row = {"Q_s": math.nan, "Q_s_err": math.nan, "saturated": False,

@@ -41,6 +41,7 @@ from analysis.charts import cross_code_chart, flux_law_chart, timeseries_chart
 from analysis.dimensionless import FLUIDS, assumptions_text, dimensionless_table
 from analysis.fits import FORM_TEXT, ORIGINAL_STUDY_ALPHA, compare_with_references, fit_points
 from analysis.replicas import combine_replicas, pool_bed_scatter, replica_points
+from analysis.saturation import N_EFF_MIN
 
 from ..bed import bed_surface_height, read_bed
 from ..results import (BED_FILE, final_bed, read_params, read_summary, read_timeseries,
@@ -399,12 +400,16 @@ def write_report(out: str | Path) -> Path:
             reason = r["reason"].splitlines()[0][:300] if r["reason"] else "?"
             lines.append(f"- `runs/{r['folder']}`: {reason}")
         lines.append("")
+    least = float(plan.continuation.get("min_samples", N_EFF_MIN))
+    least_note = "" if least == N_EFF_MIN else (
+        f" (the sweep's [continuation] min_samples; the check's default is {N_EFF_MIN:g})")
     lines += ["## Saturation", "",
               "End of the transient t_sat (start that maximises the independent samples, "
               "Chodera 2016, moved later while a fitted exponential transient exceeds the "
               "error bar), Q_s over [t_sat, end] with its error sqrt(s^2 g / n) (g from the "
               "integrated autocorrelation time, Sokal's window), n_eff = n / g. A run is not "
-              "saturated when n_eff < 20, when its plateau drifts (halves differ by > 3 "
+              f"saturated when n_eff < {least:g}{least_note}, when its plateau drifts "
+              "(halves differ by > 3 "
               "sigma) or when a fitted transient outlasts 3/4 of the run. Such a run is "
               "continued from its saved state by what the check asks for (all replicas of a "
               "point to the same length), up to the cap; `continuation` says what is left. "
