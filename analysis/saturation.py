@@ -138,9 +138,9 @@ class Relaxation:
 
 
 #: the fewest independent samples a plateau needs (criterion (b)); a sweep may ask
-#: fewer ([continuation] min_samples), never below MIN_SAMPLES_FLOOR: a plateau of n
-#: independent samples is 2 n correlation times long, and one of about 10 or fewer
-#: underestimates its correlation time (the known limit above)
+#: another number ([continuation] min_samples), never below MIN_SAMPLES_FLOOR: a
+#: plateau of n independent samples is 2 n correlation times long, and one of about
+#: 10 or fewer underestimates its correlation time (the known limit above)
 N_EFF_MIN = 20.0
 MIN_SAMPLES_FLOOR = 10.0
 MAX_EXTRA = 20.0  # extra times are capped at 20 run lengths (and marked rough)
