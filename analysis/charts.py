@@ -21,6 +21,7 @@ import pandas as pd  # noqa: E402
 
 from .dimensionless import (FLUIDS, assumptions_text, flux_factor, shields_number,  # noqa: E402
                             u_star_from_shields)
+from . import feedback_laws  # noqa: E402
 
 ENGINE_STYLE = {"edmd": dict(color="tab:blue", marker="o", label="event-driven (edmd)"),
                 "liggghts": dict(color="tab:red", marker="s", label="soft spheres (LIGGGHTS)")}
@@ -66,14 +67,47 @@ def _fit_label(engine: str, fit) -> str:
             f"alpha = {fit['alpha']:.2f} [{alo:.2f}, {ahi:.2f}]")
 
 
+def secondary_scales(mass_model: str = "sphere", own_fluid: dict | None = None) -> list[tuple]:
+    """The secondary axes of the two panels of ``flux_law_figure``: per panel
+    (Theta label, u* -> Theta, its inverse, Q* label, Q -> Q*, its inverse).
+    Without own_fluid: quartz sand in water (linear panel) and in air (log
+    panel), a unit conversion (analysis.dimensionless).  With own_fluid, the
+    runs' own fluid on both panels (runs with fluid feedback, which have one):
+    a dict of fluid_profile, density_ratio, rho_p, tau_drag, with Theta and Q*
+    of analysis.feedback_laws (for the film Theta ~ u*, not u*^2)."""
+    if own_fluid is None:
+        out = []
+        for fluid in ([f for f in FLUIDS if f.name == "water"] +
+                      [f for f in FLUIDS if f.name == "air"]):
+            k = flux_factor(fluid, mass_model)
+            out.append((f"Shields number, quartz sand in {fluid.name}",
+                        lambda u, f=fluid: shields_number(np.clip(u, 0.0, None), f),
+                        lambda th, f=fluid: u_star_from_shields(th, f),
+                        f"Q*, quartz sand in {fluid.name}",
+                        lambda q, k=k: q * k, lambda qs, k=k: qs / k))
+        return out
+    prof, s = own_fluid["fluid_profile"], float(own_fluid["density_ratio"])
+    rho_p, tau = float(own_fluid["rho_p"]), float(own_fluid["tau_drag"])
+    theta1 = float(feedback_laws.shields_number(prof, 1.0, s, tau))  # Theta at u* = 1
+    power = 2.0 if prof == "log" else 1.0  # Theta ~ u*^2 (log) or u* (film)
+    k = float(feedback_laws.dimensionless_flux(1.0, rho_p, s))
+    scale = (f"Shields number, the runs' own fluid (s = {s:g})",
+             lambda u: theta1 * np.clip(u, 0.0, None) ** power,
+             lambda th: (np.clip(th, 0.0, None) / theta1) ** (1.0 / power),
+             f"Q*, the runs' own fluid (s = {s:g})", lambda q: q * k, lambda qs: qs / k)
+    return [scale, scale]
+
+
 def flux_law_chart(points: pd.DataFrame, fits: dict, path: Path, title: str,
-                   forms=("power",), mass_model: str = "sphere") -> Path:
+                   forms=("power",), mass_model: str = "sphere",
+                   own_fluid: dict | None = None) -> Path:
     """The figure of ``flux_law_figure``, written to path (PNG)."""
-    return save_figure(flux_law_figure(points, fits, title, forms, mass_model), path)
+    return save_figure(flux_law_figure(points, fits, title, forms, mass_model, own_fluid),
+                       path)
 
 
 def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power",),
-                    mass_model: str = "sphere"):
+                    mass_model: str = "sphere", own_fluid: dict | None = None):
     """Q_s against u* for one profile, one series per engine: a linear panel and
     a log-log one, the fitted laws drawn over the fitted range.
 
@@ -89,7 +123,8 @@ def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power"
     Q_s <= 0 are marked on its lower edge.  Secondary axes give the Shields
     number and the dimensionless flux Q* of MODEL.md for quartz sand in water
     (linear panel) and in air (log panel); analysis.dimensionless states the
-    values assumed and their sources, repeated in the caption.
+    values assumed and their sources, repeated in the caption; with own_fluid
+    (``secondary_scales``) those of the runs' own fluid on both.
     """
     points = points.copy()
     if "excluded" not in points.columns:
@@ -155,15 +190,12 @@ def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power"
                     color="0.4", clip_on=False, label="Q_s = 0 (on the lower edge)")
     else:
         ax.text(0.5, 0.5, "no point with Q_s > 0", transform=ax.transAxes, ha="center")
-    for ax, fluid in zip(axes, [f for f in FLUIDS if f.name == "water"] +
-                         [f for f in FLUIDS if f.name == "air"]):
-        k = flux_factor(fluid, mass_model)
-        top = ax.secondary_xaxis("top", functions=(lambda u, f=fluid: shields_number(
-            np.clip(u, 0.0, None), f), lambda th, f=fluid: u_star_from_shields(th, f)))
-        top.set_xlabel(f"Shields number, quartz sand in {fluid.name}", fontsize=8)
-        right = ax.secondary_yaxis("right", functions=(lambda q, k=k: q * k,
-                                                       lambda qs, k=k: qs / k))
-        right.set_ylabel(f"Q*, quartz sand in {fluid.name}", fontsize=8)
+    for ax, (x_label, fx, fx_inv, y_label, fq, fq_inv) in zip(
+            axes, secondary_scales(mass_model, own_fluid)):
+        top = ax.secondary_xaxis("top", functions=(fx, fx_inv))
+        top.set_xlabel(x_label, fontsize=8)
+        right = ax.secondary_yaxis("right", functions=(fq, fq_inv))
+        right.set_ylabel(y_label, fontsize=8)
         ax.set_xlabel("u* / sqrt(g d)")
         ax.set_ylabel("Q_s / (m / t0 d)")
     axes[0].set_title(title, fontsize=10)
@@ -174,8 +206,15 @@ def flux_law_figure(points: pd.DataFrame, fits: dict, title: str, forms=("power"
     handles, labels = axes[1].get_legend_handles_labels()
     if handles:
         axes[1].legend(fontsize=6, loc="upper left")
+    if own_fluid is None:
+        axes_text = assumptions_text(mass_model)
+    else:
+        theta = ("u*^2/(s - 1)" if own_fluid["fluid_profile"] == "log"
+                 else "s u*/(9 (s - 1) tau_drag)")
+        axes_text = (f"the runs' own fluid, s = rho_p/rho_f = {own_fluid['density_ratio']:g}, "
+                     f"Theta = {theta}, Q* = q/(rho_p d sqrt((s - 1) g d))")
     note = ("Numbers beside the points: replicas (beds) averaged. " if "n_replicas" in
-            points.columns else "") + "Secondary axes: " + assumptions_text(mass_model) + "."
+            points.columns else "") + "Secondary axes: " + axes_text + "."
     fig.text(0.01, -0.02, note, fontsize=6.5, wrap=True, va="top")
     fig.tight_layout()
     return fig

@@ -118,3 +118,26 @@ def test_flux_law_chart_with_an_infinite_error_bar(tmp_path):
     fig = flux_law_figure(points, {}, "test")
     lo, hi = fig.axes[1].get_ylim()
     assert np.isfinite(lo) and np.isfinite(hi) and hi < 10
+
+
+@pytest.mark.parametrize("profile, u", [("log", 0.8), ("parabolic", 3.0)])
+def test_the_secondary_axes_of_runs_with_their_own_fluid(profile, u):
+    """Runs with fluid feedback have a fluid (s, rho_p, the drag time): their
+    figures' Theta and Q* are analysis.feedback_laws' (for the film Theta ~ u*, not
+    the u*^2 of a unit conversion), on both panels; each function and its inverse
+    agree to round-off.  Without one, quartz sand in water and in air."""
+    from analysis import feedback_laws
+    from analysis.charts import secondary_scales
+    own = {"fluid_profile": profile, "density_ratio": 2.65, "rho_p": 6 / np.pi, "tau_drag": 1.0}
+    scales = secondary_scales("sphere", own)
+    assert len(scales) == 2
+    for x_label, fx, fx_inv, y_label, fq, fq_inv in scales:
+        assert "own fluid (s = 2.65)" in x_label and "own fluid (s = 2.65)" in y_label
+        theta = float(feedback_laws.shields_number(profile, u, 2.65, 1.0))
+        assert float(fx(np.array([u]))[0]) == pytest.approx(theta, rel=1e-12)
+        assert float(fx_inv(np.array([theta]))[0]) == pytest.approx(u, rel=1e-12)
+        qstar = float(feedback_laws.dimensionless_flux(2.0, 6 / np.pi, 2.65))
+        assert float(fq(2.0)) == pytest.approx(qstar, rel=1e-12)
+        assert float(fq_inv(qstar)) == pytest.approx(2.0, rel=1e-12)
+    water, air = secondary_scales("sphere")
+    assert "in water" in water[0] and "in air" in air[0]

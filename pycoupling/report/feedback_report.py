@@ -99,6 +99,19 @@ def run_table(out: Path, sat: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(sat.columns) + list(RUN_COLUMNS))
 
 
+def own_fluids(out: Path, sat: pd.DataFrame) -> dict:
+    """{profile: its runs' own fluid} for the flux-law profiles with fluid
+    feedback (the secondary axes of their flux-law figures, analysis.charts.
+    secondary_scales): fluid_profile, density_ratio, rho_p and tau_drag of the
+    profile's first run (one scene per profile: they are the same in all)."""
+    runs = run_table(out, sat)
+    fb = runs[(runs["feedback"] != "none") & np.isfinite(runs["rho_p"].astype(float))]
+    return {profile: {"fluid_profile": str(g["fluid_profile"].iloc[0]),
+                      "density_ratio": float(g["density_ratio"].iloc[0]),
+                      "rho_p": float(g["rho_p"].iloc[0]), "tau_drag": float(g["tau_drag"].iloc[0])}
+            for profile, g in fb.groupby("profile")}
+
+
 def _ratio_of(runs: pd.DataFrame) -> tuple[float, float, int, bool]:
     """The replica mean of tau_f(bed)/tau and its error, over the runs that
     count, else over all finished runs with a ratio (counted False)."""

@@ -50,7 +50,7 @@ from ..runner import SETTLE_TIME
 from ..sweep import BEDS_DIR
 from ..sweepplan import read_plan
 from .dimensions_report import dimension_section
-from .feedback_report import feedback_section
+from .feedback_report import feedback_section, own_fluids
 from .crosscode_report import crosscode_section
 from .grain_report import grain_section
 from .markdown import fmt, md_table, value_ci
@@ -331,6 +331,7 @@ def write_report(out: str | Path) -> Path:
 
     figures = []
     mass_models = _mass_models(sat)
+    own = own_fluids(out, sat)
     for profile, g in points.groupby("profile"):
         fluid_profile = g["fluid_profile"].iloc[0]
         fits = {engine: fitted.get((engine, profile)) for engine in g["engine"].unique()}
@@ -338,7 +339,8 @@ def write_report(out: str | Path) -> Path:
                         flux_law_chart(g, fits, fig_dir / f"flux_{profile}.png",
                                        f"saturated flux, {profile}",
                                        forms=CHART_FORMS.get(fluid_profile, ("power",)),
-                                       mass_model=mass_models.get(profile, "sphere"))))
+                                       mass_model=mass_models.get(profile, "sphere"),
+                                       own_fluid=own.get(profile))))
         examples = []
         done = sat[(sat["state"] == "done") & (sat["profile"] == profile)]
         for engine, ge in done.groupby("engine"):
