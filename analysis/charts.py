@@ -88,12 +88,10 @@ def secondary_scales(mass_model: str = "sphere", own_fluid: dict | None = None) 
         return out
     prof, s = own_fluid["fluid_profile"], float(own_fluid["density_ratio"])
     rho_p, tau = float(own_fluid["rho_p"]), float(own_fluid["tau_drag"])
-    theta1 = float(feedback_laws.shields_number(prof, 1.0, s, tau))  # Theta at u* = 1
-    power = 2.0 if prof == "log" else 1.0  # Theta ~ u*^2 (log) or u* (film)
     k = float(feedback_laws.dimensionless_flux(1.0, rho_p, s))
     scale = (f"Shields number, the runs' own fluid (s = {s:g})",
-             lambda u: theta1 * np.clip(u, 0.0, None) ** power,
-             lambda th: (np.clip(th, 0.0, None) / theta1) ** (1.0 / power),
+             lambda u: feedback_laws.shields_number(prof, np.clip(u, 0.0, None), s, tau),
+             lambda th: feedback_laws.u_star_from_shields(prof, th, s, tau),
              f"Q*, the runs' own fluid (s = {s:g})", lambda q: q * k, lambda qs: qs / k)
     return [scale, scale]
 

@@ -100,6 +100,13 @@ def shields_number(fluid_profile: str, u_star, density_ratio, tau_drag=1.0):
     raise ValueError(f"fluid_profile = {fluid_profile!r}: 'log' or 'parabolic'")
 
 
+def u_star_from_shields(fluid_profile: str, theta, density_ratio, tau_drag=1.0):
+    """The inverse of ``shields_number`` (u* >= 0; Theta below 0 is taken as 0)."""
+    th = np.clip(np.asarray(theta, float), 0.0, None)
+    unit = float(shields_number(fluid_profile, 1.0, density_ratio, tau_drag))  # at u* = 1
+    return np.sqrt(th / unit) if fluid_profile == "log" else th / unit
+
+
 def _excess_law(theta, coefficient, threshold, exponent):
     excess = np.clip(np.asarray(theta, float) - threshold, 0.0, None)
     return coefficient * excess ** exponent
