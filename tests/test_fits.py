@@ -193,3 +193,18 @@ def test_fit_points_uses_the_fitted_points_and_the_pooled_errors():
     np.testing.assert_allclose(fit.sigma, point_sigma(points["Q_s"].iloc[:6].to_numpy(),
                                                       points["Q_s_err_fit"].iloc[:6].to_numpy()),
                                rtol=1e-12)
+
+
+def test_relative_reach_is_the_farther_end_of_the_interval():
+    # a law measured to 2 % at 8 u* far above its offset: alpha's interval is narrow,
+    # and its reach is the farther end over alpha, by definition
+    u = np.linspace(0.6, 2.0, 8)
+    q = 3.0 * (u - 0.1) ** 3
+    fit = fit_flux_law(u, q, 0.02 * q, form="power")
+    lo, hi = fit.interval("alpha")
+    a = fit["alpha"]
+    assert fit.relative_reach("alpha") == pytest.approx(max(a - lo, hi - a) / a, rel=1e-12)
+    assert 0.0 < fit.relative_reach("alpha") < 0.25
+    assert fit.as_row()["alpha_reach"] == fit.relative_reach("alpha")
+    # a form without a free alpha has no reach of alpha in its row
+    assert math.isnan(fit_flux_law(u, q, 0.02 * q, form="alpha2").as_row()["alpha_reach"])
