@@ -133,13 +133,6 @@ class FluxLawFit:
     def interval(self, name: str) -> tuple[float, float]:
         return self.intervals[self.names.index(name)]
 
-    def relative_reach(self, name: str) -> float:
-        """How far the interval of ``name`` reaches from its value, as a fraction
-        of it: max(v - lo, hi - v) / |v| (0.25 is an interval within +-25 %)."""
-        v = self[name]
-        lo, hi = self.interval(name)
-        return max(v - lo, hi - v) / abs(v) if v != 0 else math.inf
-
     @property
     def reduced_chi2(self) -> float:
         return self.chi2 / self.dof if self.dof > 0 else math.nan
@@ -184,7 +177,6 @@ class FluxLawFit:
                             f"{name}_lo_at_bound": False, f"{name}_hi_at_bound": False})
         if "u_t" in self.names and "alpha" in self.names:
             row["u_t_alpha_correlation"] = self.correlation("u_t", "alpha")
-        row["alpha_reach"] = self.relative_reach("alpha") if "alpha" in self.names else math.nan
         return row
 
 

@@ -55,7 +55,14 @@ test: c growing as Q^-1/2 towards the threshold) the intervals over-cover
 points whose flux is not well measured (m_j below 5 times the runs' own
 errors, as at rest or just above the threshold, where (s_j^2 - <e^2>_j) /
 m_j^2 is noise over a tiny m_j^2), take no part in c but get a fit error
-from it.
+from it.  Nor do intermittent points, where transport stopped on some of the
+beds (``n_stopped``: replicas whose own flux is not above 5 times its own
+error) and ran on the others: their scatter is that of stopping or not, not
+the relative scatter of the law's flux (on the default sweep's LIGGGHTS log
+law one such point of 8, with a bed at Q = 0 beside two at 0.35, raised c
+from 0.07 to 0.32, and every point's fit error with it).  Such a point's fit
+error is its own error, or the pooled one if larger, so that its large
+scatter weighs it down and a small one by chance does not weigh it up.
 
 Units are those of the values given (Q in mean-grain masses per t0 per d).
 """
@@ -143,6 +150,7 @@ def combine_replicas(means, errors) -> ReplicaMean:
 
 
 POINT_KEYS = ("engine", "profile", "u_star")
+STOPPED_SIGNIFICANCE = 5.0  # a run's flux at most 5 times its own error: transport stopped
 
 
 def replica_points(runs: pd.DataFrame, keys=POINT_KEYS, value: str = "Q_s",
@@ -166,7 +174,8 @@ def replica_points(runs: pd.DataFrame, keys=POINT_KEYS, value: str = "Q_s",
     ``{value}_scatter_err``, ``{value}_within_err``, bed_scatter, dof,
     ``{value}_lo`` and ``{value}_hi`` (Student-t interval at ``confidence``;
     infinite for one replica), complete, excluded ('' when the point is fitted),
-    note.
+    n_stopped (runs combined whose value is at most STOPPED_SIGNIFICANCE times
+    their error: transport stopped there), note.
     """
     keys = list(keys)
     missing = [c for c in keys + [value, error] if c not in runs.columns]
@@ -190,17 +199,22 @@ def replica_points(runs: pd.DataFrame, keys=POINT_KEYS, value: str = "Q_s",
             use = group[finite]  # shown on the chart, not fitted
         est = combine_replicas(use[value].to_numpy(float), use[error].to_numpy(float))
         lo, hi = est.interval(confidence)
+        stopped = int(np.sum(use[value].to_numpy(float)
+                             <= STOPPED_SIGNIFICANCE * use[error].to_numpy(float)))
         note = est.note
+        if 0 < stopped < est.n:
+            note += f"; transport stopped on {stopped} of {est.n} beds"
         if reasons and not excluded:
             note += f"; left out: {reasons}"
         rows.append(dict(zip(keys, point)) | {
             value: est.mean, error: est.error, "n_replicas": est.n, "n_runs": len(group),
             f"{value}_scatter_err": est.scatter_error, f"{value}_within_err": est.within_error,
             "bed_scatter": est.bed_scatter, "dof": est.dof, f"{value}_lo": lo,
-            f"{value}_hi": hi, "complete": est.complete, "excluded": excluded, "note": note})
+            f"{value}_hi": hi, "complete": est.complete, "excluded": excluded,
+            "n_stopped": stopped, "note": note})
     columns = keys + [value, error, "n_replicas", "n_runs", f"{value}_scatter_err",
                       f"{value}_within_err", "bed_scatter", "dof", f"{value}_lo", f"{value}_hi",
-                      "complete", "excluded", "note"]
+                      "complete", "excluded", "n_stopped", "note"]
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -224,15 +238,20 @@ def pool_bed_scatter(points: pd.DataFrame, by=LAW_KEYS, value: str = "Q_s") -> p
         m = group[value].to_numpy(float)
         s2 = group[f"{value}_scatter_err"].to_numpy(float) ** 2 * n
         e2 = group[f"{value}_within_err"].to_numpy(float) ** 2 * n
+        stopped = (group["n_stopped"].to_numpy(float) if "n_stopped" in group.columns
+                   else np.zeros(len(group)))
+        intermittent = (stopped > 0) & (stopped < n)
         # only points whose flux is well measured say anything about its relative
-        # scatter: near the threshold (s^2 - <e^2>) / m^2 is noise over a tiny m^2
-        use = ((group["excluded"].fillna("") == "").to_numpy() & (n >= 2)
+        # scatter: near the threshold (s^2 - <e^2>) / m^2 is noise over a tiny m^2,
+        # and where some beds stopped it is the scatter of stopping (module notes)
+        use = ((group["excluded"].fillna("") == "").to_numpy() & (n >= 2) & ~intermittent
                & np.isfinite(s2) & np.isfinite(e2) & (m > POOL_MIN_SIGNIFICANCE * np.sqrt(e2)))
         dof = int(np.sum(n[use] - 1))
         if dof == 0:
             continue
         c2 = max(0.0, float(np.sum((n[use] - 1) * (s2[use] - e2[use]) / m[use] ** 2)) / dof)
         err = np.sqrt((c2 * m ** 2 + e2) / np.maximum(n, 1))
+        err = np.where(intermittent, np.fmax(err, group[f"{value}_err"].to_numpy(float)), err)
         out.loc[group.index, "bed_scatter_rel"] = math.sqrt(c2)
         out.loc[group.index, "pooled_dof"] = dof
         out.loc[group.index, f"{value}_err_fit"] = np.where(np.isfinite(err), err,

@@ -9,6 +9,7 @@ import pytest
 
 from analysis.fits import (compare_with_references, fit_all_forms, fit_flux_law, fit_points,
                            flux_model, point_sigma)
+from analysis.feedback_laws import relative_half_width
 from analysis.replicas import pool_bed_scatter, replica_points
 
 # (A, u_t, alpha, u*): a log-like law with points below the threshold and a
@@ -76,6 +77,45 @@ def test_replicas_to_fit_chain_covers():
             hits[k] += lo <= value <= hi
     assert np.all(hits / trials >= 0.95 - 0.029), hits / trials
 
+
+
+@pytest.mark.slow
+def test_the_chain_covers_with_an_intermittent_point():
+    """As above on the default sweep's log u* (0.55 to 2.0): 3 beds a point, 5 %
+    bed scatter, 2 % run errors, and at the lowest u* transport stops on each bed
+    with probability 1/3 (Q = 0) and runs at 1.5 times the law on the others, so the
+    mean over beds is the law.  With that point out of the pool (its own error as
+    its weight) the intervals cover at least nominally (300 trials: binomial 3
+    sigma 3.8 %; measured 99.7 %, over-covering as the notes say of a relative
+    scatter that falls with Q), and alpha's is narrower than when that point inflates
+    the pooled scatter (analysis/replicas.py notes): measured median relative half-width
+    (analysis.feedback_laws.relative_half_width) 0.14 against 0.33."""
+    A, u_t, alpha = 3.0, 0.1, 3.0
+    u = np.array([0.55, 0.6, 0.7, 0.85, 1.0, 1.3, 1.6, 2.0])
+    truth = flux_model("power", u, A, u_t, alpha)
+    rng = np.random.default_rng(22)
+    hits, trials, reach = np.zeros(2), 300, {True: [], False: []}
+    for _ in range(trials):
+        rows = []
+        for k, (uu, t) in enumerate(zip(u, truth)):
+            for _ in range(3):
+                stops = k == 0 and rng.random() < 1 / 3
+                q = 0.0 if stops else (1.5 if k == 0 else 1.0) * t * (1 + 0.05 * rng.normal())
+                rows.append({"engine": "edmd", "profile": "log", "u_star": uu,
+                             "Q_s": q + (0.0 if stops else 0.02 * t * rng.normal()),
+                             "Q_s_err": 1e-3 if stops else 0.02 * t})
+        points = replica_points(pd.DataFrame(rows))
+        for rule in (True, False):
+            pooled = pool_bed_scatter(points if rule else points.drop(columns="n_stopped"))
+            fit = fit_points(pooled, forms=("power",))["power"]
+            reach[rule].append(relative_half_width(fit["alpha"], *fit.interval("alpha")))
+            if rule:
+                for k, (name, value) in enumerate((("u_t", u_t), ("alpha", alpha))):
+                    lo, hi = fit.interval(name)
+                    hits[k] += lo <= value <= hi
+    assert np.all(hits / trials >= 0.95 - 0.038), hits / trials
+    assert np.median(reach[True]) < 0.75 * np.median(reach[False]), (
+        np.median(reach[True]), np.median(reach[False]))
 
 def test_interval_ends_are_where_the_profile_crosses_the_threshold():
     A, u_t, alpha, u = LAWS["log-like"]
@@ -194,17 +234,3 @@ def test_fit_points_uses_the_fitted_points_and_the_pooled_errors():
                                                       points["Q_s_err_fit"].iloc[:6].to_numpy()),
                                rtol=1e-12)
 
-
-def test_relative_reach_is_the_farther_end_of_the_interval():
-    # a law measured to 2 % at 8 u* far above its offset: alpha's interval is narrow,
-    # and its reach is the farther end over alpha, by definition
-    u = np.linspace(0.6, 2.0, 8)
-    q = 3.0 * (u - 0.1) ** 3
-    fit = fit_flux_law(u, q, 0.02 * q, form="power")
-    lo, hi = fit.interval("alpha")
-    a = fit["alpha"]
-    assert fit.relative_reach("alpha") == pytest.approx(max(a - lo, hi - a) / a, rel=1e-12)
-    assert 0.0 < fit.relative_reach("alpha") < 0.25
-    assert fit.as_row()["alpha_reach"] == fit.relative_reach("alpha")
-    # a form without a free alpha has no reach of alpha in its row
-    assert math.isnan(fit_flux_law(u, q, 0.02 * q, form="alpha2").as_row()["alpha_reach"])

@@ -152,3 +152,23 @@ def test_pooled_relative_bed_scatter_exact():
                          "Q_s": [0.0, 0.0, 3e-4], "Q_s_err": [1e-3] * 3})
     pts = pool_bed_scatter(replica_points(pd.concat([runs.iloc[:6], near])))
     assert pts["bed_scatter_rel"].iloc[0] == pytest.approx(math.sqrt(c2), rel=1e-12)
+
+
+def test_an_intermittent_point_stays_out_of_the_pool_and_keeps_its_own_error():
+    """Transport stopped on one bed of three (Q = 0 beside 0.35 and 0.38, as on
+    LIGGGHTS' log law at u* = 0.55): that point's (s^2 - <e^2>) / m^2 = 0.76 would
+    raise the pooled c^2 of the two well-measured points above, 2 (1 - 0.01) / 4 and
+    2 (12 - 1) / 144 over 4 degrees of freedom, by 0.76 * 2 / 6 on 6.  It stays out,
+    and its fit error is its own, sqrt(s^2 / 3), larger than the pooled one."""
+    runs = pd.DataFrame({
+        "engine": "edmd", "profile": "log", "u_star": [0.4] * 3 + [0.5] * 3 + [0.3] * 3,
+        "Q_s": [1.0, 2.0, 3.0, 10.0, 10.0, 16.0, 0.0, 0.35, 0.38],
+        "Q_s_err": [0.1] * 3 + [1.0] * 3 + [0.01] * 3})
+    pts = pool_bed_scatter(replica_points(runs)).set_index("u_star")
+    assert pts["n_stopped"].tolist() == [1, 0, 0]
+    assert "transport stopped on 1 of 3 beds" in pts.loc[0.3, "note"]
+    c2 = (2 * 0.99 / 4 + 2 * 11 / 144) / 4
+    assert pts["bed_scatter_rel"].tolist() == pytest.approx([math.sqrt(c2)] * 3, rel=1e-12)
+    own = math.sqrt(np.var([0.0, 0.35, 0.38], ddof=1) / 3)
+    assert pts.loc[0.3, "Q_s_err_fit"] == pytest.approx(own, rel=1e-12)
+    assert own > math.sqrt((c2 * pts.loc[0.3, "Q_s"] ** 2 + 1e-4) / 3)

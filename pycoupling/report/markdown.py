@@ -28,14 +28,6 @@ def md_table(frame: pd.DataFrame, columns: list[str], headers: list[str] | None 
     return "\n".join(lines) + "\n"
 
 
-def reach(v) -> str:
-    """An interval's reach from its value as a fraction of it (FluxLawFit.relative_reach),
-    as "+-17 %"."""
-    if v is None or not isinstance(v, float) or not math.isfinite(v):
-        return "-"
-    return f"+-{100 * v:.0f} %"
-
-
 def value_ci(row, name) -> str:
     v = row.get(name)
     if v is None or not isinstance(v, float) or not math.isfinite(v):

@@ -53,7 +53,7 @@ from .dimensions_report import dimension_section
 from .feedback_report import feedback_section, own_fluids
 from .crosscode_report import crosscode_section
 from .grain_report import grain_section
-from .markdown import fmt, md_table, reach, value_ci
+from .markdown import fmt, md_table, value_ci
 from .runs import collect, saturation_table
 from .study_report import study_sections
 
@@ -248,16 +248,13 @@ def _law_lines(laws: pd.DataFrame, comparisons: pd.DataFrame) -> list[str]:
     lines = []
     power = laws[laws["form"] == "power"]
     lines += ["### Free exponent: Q_s = A (u* - u_t)^alpha", "",
-              "`alpha's interval`: how far alpha's 95 % interval reaches from alpha, the "
-              "farther of its two ends, as a share of alpha. u_t is the law's offset, "
-              "which need not be the u* at which transport stops.", "",
-              "| engine | profile | points fitted | replicas | u_t | alpha | alpha's interval | "
-              "study's alpha | in interval | corr(u_t, alpha) | chi2/dof | note |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| engine | profile | points fitted | replicas | u_t | alpha | study's alpha | "
+              "in interval | corr(u_t, alpha) | chi2/dof | note |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in power.iterrows():
         lines.append(f"| {r['engine']} | {r['profile']} | {r['n_fitted']} of {r['n_law_points']} | "
                      f"{r['replicas'] or '-'} | {value_ci(r, 'u_t')} | {value_ci(r, 'alpha')} | "
-                     f"{reach(r.get('alpha_reach'))} | {fmt(r.get('alpha_ref'))} | {fmt(r.get('alpha_ref_in_ci'))} | "
+                     f"{fmt(r.get('alpha_ref'))} | {fmt(r.get('alpha_ref_in_ci'))} | "
                      f"{fmt(r.get('u_t_alpha_correlation'))} | {fmt(r['reduced_chi2'])} | "
                      f"{r['message'] or ''} |")
     lines += ["", "### All forms", "",
@@ -440,7 +437,9 @@ def write_report(out: str | Path) -> Path:
               "replicas that count is left out of the fits (`left out`), and shown open on "
               "the chart. `replicas`: those that count, of all run. The fit uses the "
               "relative bed scatter pooled over each law's well-measured points "
-              "(`Q_s_err_fit` in `points.csv`). Shields numbers Theta and dimensionless "
+              "(`Q_s_err_fit` in `points.csv`); a point where transport stopped on some "
+              "of its beds and ran on others (`n_stopped`) takes no part in the pool "
+              "and keeps its own error, or the pooled one if larger. Shields numbers Theta and dimensionless "
               "fluxes Q* for " + _assumptions(mass_models) + ". Tables: `points.csv`, "
               "`dimensionless.csv`.", ""]
     if len(ptable):
