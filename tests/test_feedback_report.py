@@ -134,7 +134,8 @@ def test_the_laws_in_u_star_and_in_theta_on_synthetic_points(tmp_path):
 # -- the shipped sweep ---------------------------------------------------------------
 def test_the_shipped_feedback_sweep_plans_both_engines_as_cross_code_pairs():
     """The sweep plans every point on both engines (LIGGGHTS with feedback
-    through its library) and 3 beds, each bed a pair, one core a run."""
+    through its library) and 3 beds, each bed a pair, one core a run; its runs
+    with feedback are the default sweep's (the same hashes)."""
     runs = plan(load_sweep("feedback"))
     frame = pd.DataFrame([{"engine": r.engine, "profile": r.profile, "u": r.u_star,
                            "seed": r.bed_seed, "feedback": r.scene.fluid.feedback,
@@ -144,7 +145,11 @@ def test_the_shipped_feedback_sweep_plans_both_engines_as_cross_code_pairs():
     assert (frame.groupby(["engine", "profile", "u"])["seed"].nunique() == 3).all()
     fb = frame[frame["feedback"] == "momentum"]
     assert set(fb["profile"]) == {"log-feedback", "parabolic-feedback"}
-    assert fb.groupby("profile")["u"].nunique().tolist() == [6, 6]
+    # its laws with feedback are the default sweep's, run for run (feedback.toml)
+    default = {(r.engine, r.profile, r.u_star, r.bed_seed): r.hash
+               for r in plan(load_sweep("default"))}
+    assert {(r.engine, r.profile, r.u_star, r.bed_seed): r.hash for r in runs
+            if r.scene.fluid.feedback == "momentum"} == default
     assert set(frame[frame["feedback"] == "none"]["profile"]) == {"log", "parabolic"}
     assert (frame["ranks"] == 1).all()
     # the imposed and the feedback runs start from the same deposited beds, the imposed
