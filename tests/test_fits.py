@@ -78,7 +78,6 @@ def test_replicas_to_fit_chain_covers():
     assert np.all(hits / trials >= 0.95 - 0.029), hits / trials
 
 
-
 @pytest.mark.slow
 def test_the_chain_covers_with_an_intermittent_point():
     """As above on the default sweep's log u* (0.55 to 2.0): 3 beds a point, 5 %
@@ -116,6 +115,7 @@ def test_the_chain_covers_with_an_intermittent_point():
     assert np.all(hits / trials >= 0.95 - 0.038), hits / trials
     assert np.median(reach[True]) < 0.75 * np.median(reach[False]), (
         np.median(reach[True]), np.median(reach[False]))
+
 
 def test_interval_ends_are_where_the_profile_crosses_the_threshold():
     A, u_t, alpha, u = LAWS["log-like"]
@@ -233,4 +233,3 @@ def test_fit_points_uses_the_fitted_points_and_the_pooled_errors():
     np.testing.assert_allclose(fit.sigma, point_sigma(points["Q_s"].iloc[:6].to_numpy(),
                                                       points["Q_s_err_fit"].iloc[:6].to_numpy()),
                                rtol=1e-12)
-
