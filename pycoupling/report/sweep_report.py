@@ -440,8 +440,8 @@ def write_report(out: str | Path) -> Path:
               "(`Q_s_err_fit` in `points.csv`); a point where transport stopped on some "
               "of its beds and ran on others (`n_stopped`) takes no part in the pool "
               "and keeps its own error, or the pooled one if larger. Shields numbers "
-              "Theta and dimensionless fluxes Q* for " + _assumptions(mass_models) + ". Tables: `points.csv`, "
-              "`dimensionless.csv`.", ""]
+              "Theta and dimensionless fluxes Q* for " + _assumptions(mass_models)
+              + ". Tables: `points.csv`, `dimensionless.csv`.", ""]
     if len(ptable):
         n_points = len(ptable)
         n_ok = int((ptable["n_saturated"] >= 2).sum())
