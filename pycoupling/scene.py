@@ -262,6 +262,8 @@ class Fluid:
     stress averaged over the last `window` t0 (a multiple of dt_fluid); both
     measured against Q_s on replicas, halved and doubled, with no change
     resolved (docs/results.md, 'Fluid feedback: the fluid's time settings');
+    the window is also the quasi-steady closure's only damping, and the 2D
+    film scene takes 8 t0 (docs/model.md, 'Fluid feedback');
     grid_spacing: the largest spacing of the height grid (d); grid_top: its
     top (d; for the parabolic profile at most delta).  With feedback the
     fluid follows the bed: bed_surface must be 'measured'.
