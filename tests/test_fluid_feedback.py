@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pre_feedback
 import pytest
 from feedback_reference import drag_update_reference
 
@@ -305,12 +306,19 @@ SERIES = ("t", "flux", "kinetic_energy", "rotational_energy", "collisions", "pai
           "static_collisions", "asleep", "virial", "bed_surface")
 
 
+@pytest.fixture(scope="module")
+def old_code(tmp_path_factory):
+    """The package of the commit before the feedback, to run on this machine
+    (tests/pre_feedback.py; None where git or the commit is missing)."""
+    return pre_feedback.old_package(tmp_path_factory.mktemp("pre_feedback"))
+
+
 @pytest.mark.parametrize("case", ["log", "parabolic"])
-def test_without_feedback_a_run_is_the_one_before_feedback_to_the_bit(tmp_path, case):
-    """The final state's arrays and the time series of small runs, as the code
-    before the feedback existed gave them (tests/data/edmd_pinned_runs.json,
-    made at commit 584bf05 on this platform and pinned versions): the same
-    sha256, and no feedback columns."""
+def test_without_feedback_a_run_is_the_one_before_feedback_to_the_bit(tmp_path, case, old_code):
+    """The final state's arrays and the time series of small runs (the cases
+    of tests/data/edmd_pinned_runs.json), as the code before the feedback
+    existed gives them on this machine: the same sha256, the same event
+    counts, and no feedback columns."""
     pinned = json.loads((DATA / "edmd_pinned_runs.json").read_text())[case]
     s = load_scene(pinned["scene"], pinned["set"])
     frame, extra = run(s, build_bed(s), tmp_path, state=tmp_path / "state.npz")
@@ -321,24 +329,23 @@ def test_without_feedback_a_run_is_the_one_before_feedback_to_the_bit(tmp_path, 
     hs = hashlib.sha256()
     for k in SERIES:
         hs.update(np.ascontiguousarray(frame[k].to_numpy(np.float64)).tobytes())
-    assert extra["events"] == pinned["events"]
-    assert h.hexdigest() == pinned["state_sha256"]
-    assert hs.hexdigest() == pinned["series_sha256"]
+    old = pre_feedback.old_run_hashes(old_code, case, STATE, SERIES)
+    assert extra["events"] == old["events"]
+    assert h.hexdigest() == old["state_sha256"]
+    assert hs.hexdigest() == old["series_sha256"]
     assert "bed_stress_ratio" not in frame.columns and "fluid_feedback" not in extra
 
 
-def test_a_run_folder_made_before_the_feedback_is_continued_as_one_long_run(tmp_path):
-    """tests/data/pre_feedback_run: 2 t0 made at commit 584bf05, its summary and
-    state without the feedback's keys and fields.  Continued 1 t0 by today's
-    code, it is today's 3 t0 run from its bed, to the bit."""
-    import shutil
-
-    old = tmp_path / "old"
-    shutil.copytree(DATA / "pre_feedback_run", old)
-    scene_data = json.loads((old / "summary.json").read_text())["scene"]
-    assert "feedback" not in scene_data["fluid"]
+def test_a_run_folder_made_before_the_feedback_is_continued_as_one_long_run(tmp_path, old_code):
+    """A run folder of 2 t0 made by the code before the feedback (on this
+    machine; tests/data/pre_feedback_run where git cannot give that code), its
+    summary and state without the feedback's keys and fields.  Continued 1 t0
+    by today's code, it is today's 3 t0 run from its bed, to the bit."""
     sets = ["box.width=10", "bed.n_grains=40", "fluid.u_star=0.5", "grains.mass_model=sphere",
             "run.output_interval=0.25"]
+    old = pre_feedback.old_run_folder(old_code, tmp_path / "old", sets, 2.0)
+    scene_data = json.loads((old / "summary.json").read_text())["scene"]
+    assert "feedback" not in scene_data["fluid"]
 
     def cli(*args):
         return edmd_cli(sets, *args)
