@@ -48,38 +48,48 @@ def run_old(dest: Path, code: str) -> str:
     return p.stdout
 
 
-#: the hashes of a run, as tests/test_fluid_feedback.py takes them
-HASHES = '''
-import hashlib, json, sys, tempfile
-from pathlib import Path
-import numpy as np
-from pycoupling.bed import build_bed
-from pycoupling.edmd.engine import run
-from pycoupling.scene import load_scene
-STATE = {state!r}
-SERIES = {series!r}
-s = load_scene({scene!r}, {sets!r})
-tmp = Path(tempfile.mkdtemp())
-frame, extra = run(s, build_bed(s), tmp, state=tmp / "state.npz")
-with np.load(tmp / "state.npz") as data:
-    h = hashlib.sha256()
-    for k in STATE:
-        h.update(np.ascontiguousarray(data[k]).tobytes())
-hs = hashlib.sha256()
-for k in SERIES:
-    hs.update(np.ascontiguousarray(frame[k].to_numpy(np.float64)).tobytes())
-print(json.dumps({{"events": extra["events"], "state_sha256": h.hexdigest(),
-                  "series_sha256": hs.hexdigest()}}))
-'''
+#: the final state's arrays and the time series' columns that the hashes cover
+STATE = ("x", "y", "z", "vx", "vy", "vz", "w", "wx", "wy", "t", "asleep", "count")
+SERIES = ("t", "flux", "kinetic_energy", "rotational_energy", "collisions", "pair_collisions",
+          "static_collisions", "asleep", "virial", "bed_surface")
 
 
-def old_run_hashes(dest: Path | None, case: str, state: tuple, series: tuple) -> dict:
-    """events, state_sha256 and series_sha256 of the pinned case's run by the
-    old code on this machine (the pinned ones where it cannot be had)."""
+def run_hashes(scene: str, sets: list[str], workdir: Path) -> dict:
+    """An edmd run of `scene` with `sets` by whichever `pycoupling` is first on
+    the path: its event counts, the sha256 of its final state (STATE) and of
+    its time series (SERIES), and its series' and summary's keys."""
+    import hashlib
+
+    import numpy as np
+
+    from pycoupling.bed import build_bed
+    from pycoupling.edmd.engine import run
+    from pycoupling.scene import load_scene
+
+    s = load_scene(scene, sets)
+    frame, extra = run(s, build_bed(s), workdir, state=workdir / "state.npz")
+    with np.load(workdir / "state.npz") as data:
+        h = hashlib.sha256()
+        for k in STATE:
+            h.update(np.ascontiguousarray(data[k]).tobytes())
+    hs = hashlib.sha256()
+    for k in SERIES:
+        hs.update(np.ascontiguousarray(frame[k].to_numpy(np.float64)).tobytes())
+    return {"events": extra["events"], "state_sha256": h.hexdigest(),
+            "series_sha256": hs.hexdigest(), "columns": list(frame.columns),
+            "summary_keys": list(extra)}
+
+
+def old_run_hashes(dest: Path | None, case: str, workdir: Path) -> dict:
+    """``run_hashes`` of the pinned case's run by the old code on this machine
+    (the pinned events and hashes where it cannot be had)."""
     pinned = json.loads(PINNED.read_text())[case]
     if dest is None:
         return pinned
-    code = HASHES.format(state=state, series=series, scene=pinned["scene"], sets=pinned["set"])
+    code = (f"import json, sys\nsys.path.insert(1, {str(Path(__file__).parent)!r})\n"
+            "from pathlib import Path\nfrom pre_feedback import run_hashes\n"
+            f"print(json.dumps(run_hashes({pinned['scene']!r}, {pinned['set']!r}, "
+            f"Path({str(workdir)!r}))))")
     return json.loads(run_old(dest, code).strip().splitlines()[-1])
 
 

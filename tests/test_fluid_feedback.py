@@ -5,7 +5,6 @@ and the drag momentum it accumulated, each bad input refused with exit 2,
 and runs without feedback unchanged to the bit."""
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from pathlib import Path
@@ -18,7 +17,7 @@ from feedback_reference import drag_update_reference
 
 from pycoupling.bed import build_bed
 from pycoupling.cli import main
-from pycoupling.edmd.engine import Simulation, run
+from pycoupling.edmd.engine import Simulation
 from pycoupling.fluid import fluid_velocity
 from pycoupling.fluid_column import (EXT_ABOVE, EXT_BELOW, EXT_STATIC, EXT_TOTAL, GrainStress, balance,
                                      column_for, deposit_all, grain_stress, imposed_table,
@@ -301,11 +300,6 @@ def test_bad_feedback_input_is_one_line_and_exit_2(tmp_path, capsys, case):
 
 
 # -- without feedback ---------------------------------------------------------------
-STATE = ("x", "y", "z", "vx", "vy", "vz", "w", "wx", "wy", "t", "asleep", "count")
-SERIES = ("t", "flux", "kinetic_energy", "rotational_energy", "collisions", "pair_collisions",
-          "static_collisions", "asleep", "virial", "bed_surface")
-
-
 @pytest.fixture(scope="module")
 def old_code(tmp_path_factory):
     """The package of the commit before the feedback, to run on this machine
@@ -320,20 +314,15 @@ def test_without_feedback_a_run_is_the_one_before_feedback_to_the_bit(tmp_path, 
     existed gives them on this machine: the same sha256, the same event
     counts, and no feedback columns."""
     pinned = json.loads((DATA / "edmd_pinned_runs.json").read_text())[case]
-    s = load_scene(pinned["scene"], pinned["set"])
-    frame, extra = run(s, build_bed(s), tmp_path, state=tmp_path / "state.npz")
-    with np.load(tmp_path / "state.npz") as data:
-        h = hashlib.sha256()
-        for k in STATE:
-            h.update(np.ascontiguousarray(data[k]).tobytes())
-    hs = hashlib.sha256()
-    for k in SERIES:
-        hs.update(np.ascontiguousarray(frame[k].to_numpy(np.float64)).tobytes())
-    old = pre_feedback.old_run_hashes(old_code, case, STATE, SERIES)
-    assert extra["events"] == old["events"]
-    assert h.hexdigest() == old["state_sha256"]
-    assert hs.hexdigest() == old["series_sha256"]
-    assert "bed_stress_ratio" not in frame.columns and "fluid_feedback" not in extra
+    (tmp_path / "new").mkdir()
+    (tmp_path / "old").mkdir()
+    new = pre_feedback.run_hashes(pinned["scene"], pinned["set"], tmp_path / "new")
+    old = pre_feedback.old_run_hashes(old_code, case, tmp_path / "old")
+    assert new["events"] == old["events"]
+    assert new["state_sha256"] == old["state_sha256"]
+    assert new["series_sha256"] == old["series_sha256"]
+    assert "bed_stress_ratio" not in new["columns"]
+    assert "fluid_feedback" not in new["summary_keys"]
 
 
 def test_a_run_folder_made_before_the_feedback_is_continued_as_one_long_run(tmp_path, old_code):
