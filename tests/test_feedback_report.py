@@ -20,6 +20,7 @@ from analysis.dimensionless import Fluid, dimensionless_flux as sand_flux
 from analysis.feedback_charts import bed_stress_chart, qstar_chart
 from analysis.feedback_laws import (dimensionless_flux, laminar_cubic_guide, mpm, owen_ratio,
                                     relative_half_width, shields_number, wong_parker)
+from analysis.replicas import combine_replicas
 from pycoupling.fluid_column import relations
 from pycoupling.report.feedback_report import law_table
 from pycoupling.report.sweep_report import write_report
@@ -229,15 +230,24 @@ def test_the_section_is_built_from_a_real_edmd_feedback_sweep(tiny_sweep):
         assert r["Theta"] == pytest.approx(theta, rel=1e-5)
     # tau_f(bed)/tau of a point: the mean of its runs' summaries (no run of 3 t0
     # is saturated, so all finished runs count alike: 'counted' False)
+    # The balance of a point: at each height the mean of its runs' residuals,
+    # of the three the largest in size, with combine_replicas' error
     plan = json.loads((out / "plan.json").read_text())
     for _, r in fb.iterrows():
-        ratios = []
+        ratios, residuals, errors = [], [], []
         for run in plan["runs"]:
             if (run["profile"], run["u_star"]) == (r["profile"], r["u_star"]):
                 summary = json.loads((out / "runs" / run["folder"] / "summary.json").read_text())
                 ratios.append(summary["fluid_bed_stress_ratio"])
+                residuals.append(summary["fluid_balance"]["residual"])
+                errors.append(summary["fluid_balance"]["residual_err"])
         assert len(ratios) == 2 and not r["counted"]
         assert r["ratio"] == pytest.approx(np.mean(ratios), rel=1e-5)
+        means = np.mean(residuals, axis=0)
+        k = int(np.argmax(np.abs(means)))
+        expected = combine_replicas(np.array(residuals)[:, k], np.array(errors)[:, k])
+        assert r["balance"] == pytest.approx(means[k], rel=1e-5, abs=1e-12)
+        assert r["balance_err"] == pytest.approx(expected.error, rel=1e-5)
     imposed = table[table["feedback"] == "none"].iloc[0]
     assert math.isnan(imposed["ratio"]) and imposed["profile"] == "log"
     laws = pd.read_csv(out / "feedback_laws.csv")

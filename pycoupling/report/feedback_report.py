@@ -9,15 +9,17 @@ Order of ``feedback_section``:
    and rho_p (pycoupling.fluid_column.relations) and the Shields number
    (analysis.feedback_laws.shields_number); from summary.json, tau_f(bed)/tau
    (fluid_bed_stress_ratio, over the run's second half, with its blocking
-   error) and the largest momentum balance residual |tau_f + tau_g - tau| /
-   tau_bed of fluid_balance.  The keys are the engines' common ones: a
-   LIGGGHTS run with feedback reads like an event-driven one;
+   error) and the momentum balance residual (tau_f + tau_g - tau) / tau_bed at
+   each height of fluid_balance, with its blocking error.  The keys are the
+   engines' common ones: a LIGGGHTS run with feedback reads like an
+   event-driven one;
 2. per flux-law point (``point_table``; the sweep report's points, replica
    means with the pooled bed scatter): Theta, Q* = q / (rho_p d sqrt((s - 1)
    g d)) (analysis.feedback_laws.dimensionless_flux), the stress ratio's
    replica mean over the runs that count (analysis.replicas.combine_replicas;
-   all finished runs, marked, where none counts), and the published laws at
-   the point's Theta -> feedback.csv;
+   all finished runs, marked, where none counts), the balance residual's
+   replica mean at each height, of which the largest in size with its error,
+   and the published laws at the point's Theta -> feedback.csv;
 3. the laws (``law_table``): for every (engine, profile) of the sweep, the
    power law Q_s = A (u* - u_t)^alpha of the sweep's flux-law fits
    (analysis.fits, as for the imposed fluid) and the same form in the
@@ -46,7 +48,7 @@ from analysis.feedback_laws import (MPM, WONG_PARKER, dimensionless_flux, mpm,
 from analysis.fits import fit_flux_law, fit_points
 from analysis.replicas import combine_replicas
 
-from ..fluid_column import relations
+from ..fluid_column import BALANCE_HEIGHTS, relations
 from ..results import read_params, read_summary, write_atomic
 from ..scene import scene_from_dict
 from .markdown import fmt, md_table, value_ci
@@ -56,8 +58,10 @@ POINT_KEYS = ("engine", "profile", "fluid_profile", "u_star")
 ALPHA_TOLERANCE = 0.25
 #: the profiles chart shows up to this many u* per profile label
 PROFILE_CHART_POINTS = 3
+#: a run's balance residual at each of BALANCE_HEIGHTS, and its error
+BALANCE_RUN_COLUMNS = tuple(f"balance_{h:g}d{tail}" for h in BALANCE_HEIGHTS for tail in ("", "_err"))
 RUN_COLUMNS = ("feedback", "bed_relax", "density_ratio", "rho_p", "tau_drag", "Theta",
-               "ratio", "ratio_err", "balance_max")
+               "ratio", "ratio_err") + BALANCE_RUN_COLUMNS
 
 
 def _scene(folder: Path):
@@ -91,10 +95,12 @@ def run_table(out: Path, sat: pd.DataFrame) -> pd.DataFrame:
             if ratio is not None:
                 row["ratio"] = float(ratio)
                 row["ratio_err"] = float(summary.get("fluid_bed_stress_ratio_err", math.nan))
-            residual = (summary.get("fluid_balance") or {}).get("residual") or []
-            finite = [abs(float(v)) for v in residual if v is not None and math.isfinite(float(v))]
-            if finite:
-                row["balance_max"] = max(finite)
+            fb = summary.get("fluid_balance") or {}
+            for h, v, e in zip(fb.get("heights") or [], fb.get("residual") or [],
+                               fb.get("residual_err") or []):
+                if f"balance_{float(h):g}d" in row and v is not None:
+                    row[f"balance_{float(h):g}d"] = float(v)
+                    row[f"balance_{float(h):g}d_err"] = math.inf if e is None else float(e)
         rows.append(row)
     return pd.DataFrame(rows, columns=list(sat.columns) + list(RUN_COLUMNS))
 
@@ -126,12 +132,39 @@ def _ratio_of(runs: pd.DataFrame) -> tuple[float, float, int, bool]:
     return est.mean, est.error, est.n, counted
 
 
+def _balance_of(runs: pd.DataFrame) -> tuple[float, float]:
+    """The momentum balance of a point: at each height, the replica mean of
+    the runs' residuals (those that count, else all finished ones) with its
+    error (analysis.replicas.combine_replicas); of the heights, the residual
+    largest in size and its error.  The replica mean, not the largest run:
+    a run's residual of a lagged closure is noise of 1 to 3 % of tau_bed (the
+    fluid's profile follows the grains' stress by half a window; over the run
+    its mean is an edge term, about window / (2 T) times the change of tau_g
+    between the ends), so the largest of a point's runs is biased upwards."""
+    done = runs[runs["state"] == "done"]
+    use = done[done["exclude"].fillna("") == ""]
+    if not len(use):
+        use = done
+    best = (math.nan, math.nan)
+    for h in BALANCE_HEIGHTS:
+        v = use[f"balance_{h:g}d"].to_numpy(float)
+        e = use[f"balance_{h:g}d_err"].to_numpy(float)
+        ok = np.isfinite(v)
+        if not ok.any():
+            continue
+        est = combine_replicas(v[ok], e[ok])
+        if not math.isfinite(best[0]) or abs(est.mean) > abs(best[0]):
+            best = (est.mean, est.error)
+    return best
+
+
 def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
     """One row per flux-law point of `points` (sweep_report.flux_points) that
     has a fluid column, with feedback, s, rho_p, Theta, Qstar, Qstar_err,
     Qstar_err_fit, ratio, ratio_err, n_ratio, counted, Theta_f_bed (Theta
-    times the ratio: the fluid's own stress at the bed), balance_max, and the
-    published laws at Theta (module notes, step 2)."""
+    times the ratio: the fluid's own stress at the bed), balance and
+    balance_err (``_balance_of``), and the published laws at Theta (module
+    notes, step 2)."""
     rows = []
     for _, p in points.iterrows():
         sel = np.ones(len(runs), bool)
@@ -144,8 +177,7 @@ def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
         s, rho_p = float(first["density_ratio"]), float(first["rho_p"])
         theta = float(first["Theta"])
         ratio, ratio_err, n_ratio, counted = _ratio_of(g)
-        counting = g[(g["state"] == "done") & (g["exclude"].fillna("") == "")]
-        balance = counting["balance_max"] if len(counting) else g["balance_max"]
+        balance, balance_err = _balance_of(g)
         err_fit = p.get("Q_s_err_fit", p["Q_s_err"])
         row = {**p.to_dict(), "feedback": str(first["feedback"]),
                "bed_relax": float(first["bed_relax"]), "density_ratio": s,
@@ -155,8 +187,7 @@ def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
                "Qstar_err_fit": float(dimensionless_flux(err_fit, rho_p, s)),
                "ratio": ratio, "ratio_err": ratio_err, "n_ratio": n_ratio, "counted": counted,
                "Theta_f_bed": theta * ratio if math.isfinite(ratio) else math.nan,
-               "balance_max": float(np.nanmax(balance)) if np.isfinite(
-                   balance.astype(float)).any() else math.nan,
+               "balance": balance, "balance_err": balance_err,
                "Qstar_mpm": math.nan, "Qstar_wong_parker": math.nan, "C_cubic": math.nan}
         if p["fluid_profile"] == "log":
             row["Qstar_mpm"] = float(mpm(theta))
@@ -166,7 +197,7 @@ def point_table(runs: pd.DataFrame, points: pd.DataFrame) -> pd.DataFrame:
         rows.append(row)
     extra = ["feedback", "bed_relax", "density_ratio", "rho_p", "Theta", "Qstar", "Qstar_err",
              "Qstar_err_fit", "ratio", "ratio_err", "n_ratio", "counted", "Theta_f_bed",
-             "balance_max", "Qstar_mpm", "Qstar_wong_parker", "C_cubic"]
+             "balance", "balance_err", "Qstar_mpm", "Qstar_wong_parker", "C_cubic"]
     return pd.DataFrame(rows, columns=list(points.columns) + [c for c in extra
                                                               if c not in points.columns])
 
@@ -343,9 +374,13 @@ def feedback_section(out: Path, sat: pd.DataFrame, points: pd.DataFrame,
              "falls towards the threshold's, tau_f(bed) -> tau_t, so the ratio should fall as "
              "tau_t / tau, (u_t/u*)^2 for the log profile and u_t/u* for the film (tau ~ u*); "
              "the chart draws that with the u_t of each engine's fitted law (not fitted to "
-             "the ratio). `Theta_f(bed)` is Theta times the ratio. `balance`: the largest "
-             "|tau_f + tau_g - tau| / tau_bed at the heights of `fluid_balance` (0.5, 2, 5 d) "
-             "over the runs that count.",
+             "the ratio). `Theta_f(bed)` is Theta times the ratio. `balance`: the momentum "
+             "balance (tau_f + tau_g - tau) / tau_bed over each run's second half at the "
+             "heights of `fluid_balance` (0.5, 2, 5 d; tau_f of the profile the grains felt, "
+             "tau_g what they took), averaged over the runs that count at each height; the "
+             "largest in size of the three, with its error (`err`: the replicas' scatter, or "
+             "the runs' own blocking errors if larger). One run's residual is noise of 1 to 3 "
+             "% of tau_bed, since the profile follows the grains' stress over `fluid.window`.",
              f"- **Theta and Q\\*** with the runs' own fluid, s = rho_p/rho_f = {s_values} "
              "(`fluid.density_ratio`) and rho_p of their grains (6/pi mean-grain masses per "
              "d^3 for sphere masses, 4/pi for disk masses; pycoupling/fluid_column.py): "
@@ -388,11 +423,11 @@ def feedback_section(out: Path, sat: pd.DataFrame, points: pd.DataFrame,
     lines.append(md_table(table.sort_values(["feedback", "profile", "engine", "u_star"]),
                           ["engine", "profile", "feedback", "u_star", "Q_s", "Q_s_err",
                            "n_replicas", "Theta", "Qstar", "Qstar_err", "ratio", "ratio_err",
-                           "counted", "Theta_f_bed", "balance_max", "Qstar_mpm",
+                           "counted", "Theta_f_bed", "balance", "balance_err", "Qstar_mpm",
                            "Qstar_wong_parker", "C_cubic", "excluded"],
                           ["engine", "profile", "feedback", "u*", "Q_s", "err", "replicas",
                            "Theta", "Q*", "err", "tau_f(bed)/tau", "err", "ratio counted",
-                           "Theta_f(bed)", "balance", "Q* MPM", "Q* WP", "C", "left out"]))
+                           "Theta_f(bed)", "balance", "err", "Q* MPM", "Q* WP", "C", "left out"]))
     lines += ["### The laws, with feedback and with the imposed fluid", "",
               "| engine | profile | fluid | points fitted | u_t | alpha | +- | "
               f"within {100 * ALPHA_TOLERANCE:.0f} % | Theta_t | alpha_Theta | +- | chi2/dof | "
