@@ -59,7 +59,8 @@ ALPHA_TOLERANCE = 0.25
 #: the profiles chart shows up to this many u* per profile label
 PROFILE_CHART_POINTS = 3
 #: a run's balance residual at each of BALANCE_HEIGHTS, and its error
-BALANCE_RUN_COLUMNS = tuple(f"balance_{h:g}d{tail}" for h in BALANCE_HEIGHTS for tail in ("", "_err"))
+BALANCE_RUN_COLUMNS = tuple(f"balance_{h:g}d{tail}" for h in BALANCE_HEIGHTS
+                            for tail in ("", "_err"))
 RUN_COLUMNS = ("feedback", "bed_relax", "density_ratio", "rho_p", "tau_drag", "Theta",
                "ratio", "ratio_err") + BALANCE_RUN_COLUMNS
 
