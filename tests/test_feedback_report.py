@@ -230,8 +230,6 @@ def test_the_section_is_built_from_a_real_edmd_feedback_sweep(tiny_sweep):
         assert r["Theta"] == pytest.approx(theta, rel=1e-5)
     # tau_f(bed)/tau of a point: the mean of its runs' summaries (no run of 3 t0
     # is saturated, so all finished runs count alike: 'counted' False)
-    # The balance of a point: at each height the mean of its runs' residuals,
-    # of the three the largest in size, with combine_replicas' error
     plan = json.loads((out / "plan.json").read_text())
     for _, r in fb.iterrows():
         ratios, residuals, errors = [], [], []
@@ -243,6 +241,8 @@ def test_the_section_is_built_from_a_real_edmd_feedback_sweep(tiny_sweep):
                 errors.append(summary["fluid_balance"]["residual_err"])
         assert len(ratios) == 2 and not r["counted"]
         assert r["ratio"] == pytest.approx(np.mean(ratios), rel=1e-5)
+        # the balance of a point: at each height the mean of its runs' residuals,
+        # of the three the largest in size, with combine_replicas' error
         means = np.mean(residuals, axis=0)
         k = int(np.argmax(np.abs(means)))
         expected = combine_replicas(np.array(residuals)[:, k], np.array(errors)[:, k])

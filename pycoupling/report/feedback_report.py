@@ -99,9 +99,10 @@ def run_table(out: Path, sat: pd.DataFrame) -> pd.DataFrame:
             fb = summary.get("fluid_balance") or {}
             for h, v, e in zip(fb.get("heights") or [], fb.get("residual") or [],
                                fb.get("residual_err") or []):
-                if f"balance_{float(h):g}d" in row and v is not None:
-                    row[f"balance_{float(h):g}d"] = float(v)
-                    row[f"balance_{float(h):g}d_err"] = math.inf if e is None else float(e)
+                name = f"balance_{float(h):g}d"
+                if name in row and v is not None:
+                    row[name] = float(v)
+                    row[f"{name}_err"] = math.inf if e is None else float(e)
         rows.append(row)
     return pd.DataFrame(rows, columns=list(sat.columns) + list(RUN_COLUMNS))
 
@@ -119,14 +120,18 @@ def own_fluids(out: Path, sat: pd.DataFrame) -> dict:
             for profile, g in fb.groupby("profile")}
 
 
+def _counting(runs: pd.DataFrame) -> tuple[pd.DataFrame, bool]:
+    """Those of `runs` that count (none excluded) and True; if none counts,
+    all of `runs` and False."""
+    use = runs[runs["exclude"].fillna("") == ""]
+    return (use, True) if len(use) else (runs, False)
+
+
 def _ratio_of(runs: pd.DataFrame) -> tuple[float, float, int, bool]:
     """The replica mean of tau_f(bed)/tau and its error, over the runs that
     count, else over all finished runs with a ratio (counted False)."""
-    have = runs[(runs["state"] == "done") & np.isfinite(runs["ratio"].astype(float))]
-    use = have[have["exclude"].fillna("") == ""]
-    counted = len(use) > 0
-    if not counted:
-        use = have
+    use, counted = _counting(runs[(runs["state"] == "done")
+                                  & np.isfinite(runs["ratio"].astype(float))])
     if not len(use):
         return math.nan, math.nan, 0, False
     est = combine_replicas(use["ratio"].to_numpy(float), use["ratio_err"].to_numpy(float))
@@ -142,10 +147,7 @@ def _balance_of(runs: pd.DataFrame) -> tuple[float, float]:
     fluid's profile follows the grains' stress by half a window; over the run
     its mean is an edge term, about window / (2 T) times the change of tau_g
     between the ends), so the largest of a point's runs is biased upwards."""
-    done = runs[runs["state"] == "done"]
-    use = done[done["exclude"].fillna("") == ""]
-    if not len(use):
-        use = done
+    use, _ = _counting(runs[runs["state"] == "done"])
     best = (math.nan, math.nan)
     for h in BALANCE_HEIGHTS:
         v = use[f"balance_{h:g}d"].to_numpy(float)
