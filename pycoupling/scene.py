@@ -386,13 +386,6 @@ class Edmd:
     static_friction: Coulomb's coefficient of the lasting contacts (None: the
     scene's grains.friction, LIGGGHTS' coefficientFriction, also with
     edmd.match, which only replaces the collision rule's coefficients).
-    friction_impulses: where Coulomb's law acts in the chatter of frictional
-    lasting contacts.  'drag' (default, the first model): each pair's normal
-    impulses are summed between drag updates, and at the update it gets one
-    tangential impulse, at most mu_s times that sum, so the friction's accuracy
-    follows edmd.dt_drag.  'collision': in each collision of the chatter, as
-    Walton's rule with r = 1, mu = mu_s and beta0 = 0 (the slip stopped, or cut
-    by at most mu_s times the collision's normal impulse), with no step at all.
     """
     tc: float = 1e-4
     elastic_speed: float = 0.005
@@ -406,7 +399,6 @@ class Edmd:
     match: str = "none"
     contacts: str = "smooth"
     static_friction: float | None = None
-    friction_impulses: str = "drag"
 
     def validate(self) -> None:
         _non_negative("edmd.tc", self.tc)
@@ -433,10 +425,6 @@ class Edmd:
                                                 and 0.0 <= self.static_friction <= 10.0),
                "edmd.static_friction", self.static_friction,
                "a number in [0, 10], or unset (grains.friction)")
-        _choice("edmd.friction_impulses", self.friction_impulses, ("drag", "collision"))
-        _check(self.friction_impulses == "drag" or self.contacts == "frictional",
-               "edmd.friction_impulses", self.friction_impulses,
-               "'drag' unless edmd.contacts = 'frictional' (smooth contacts have no friction)")
 
 
 @dataclass(frozen=True)
@@ -506,8 +494,7 @@ IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
                      ("fluid", "grid_top"): 40.0, ("liggghts", "interface"): "auto",
                      ("liggghts", "library"): "libliggghts.so.3",
                      ("liggghts", "dt_drag"): 0.01, ("bed", "column_width"): 10.0,
-                     ("edmd", "contacts"): "smooth", ("edmd", "static_friction"): None,
-                     ("edmd", "friction_impulses"): "drag"}
+                     ("edmd", "contacts"): "smooth", ("edmd", "static_friction"): None}
 
 
 @dataclass(frozen=True)

@@ -170,8 +170,6 @@ PARAMS = (
     "feedback", "fb_n", "fb_dh",  # fluid feedback on; the grid's cells and spacing
     "overlap_tol",
     "frictional", "mu_s",  # edmd.contacts = 'frictional'; its Coulomb coefficient
-    "fr_collision",        # edmd.friction_impulses = 'collision': Coulomb's law in each
-                           #  collision of the chatter (no records, no contact_friction)
 )
 FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
 
@@ -1163,10 +1161,6 @@ def process_collision(st, i, j, now):
         r, mu, beta0 = 1.0, 0.0, -1.0
         st.cnt[C_SOFT] += 1
         lasting = True
-    if lasting and st.fr_collision:
-        # Coulomb's law in this collision of the chatter: the slip at the contact
-        # stopped (beta0 = 0), by at most mu_s times its normal impulse
-        mu, beta0 = st.mu_s, 0.0
     if st.asleep[j] == ASLEEP:
         # would the hit give j, as a free grain, the speed or rim speed sleep_velocity?
         # (asleep, j is at rest: its velocity and spin are zeros)
@@ -1202,7 +1196,7 @@ def process_collision(st, i, j, now):
         st.cnt[C_PAIR] += 1
     if st.logging:
         log_event(st, now, i, j, EV_COLL)
-    if lasting and st.frictional and not st.fr_collision:
+    if lasting and st.frictional:
         record_contact(st, i, j, Pn)
         if not static_j:
             record_contact(st, j, i, Pn)
@@ -1356,8 +1350,7 @@ def drag_and_sleep(st, now, dt, apply_drag):
                     deposit(h, st.m[i] * drag_at_rest(u, st.tau, st.drag_law) * dt, st.fb_dh,
                             st.fb_n, st.fb_cells, st.fb_ext, True)
     if st.frictional:
-        if not st.fr_collision:
-            contact_friction(st, now)
+        contact_friction(st, now)
         for i in range(len(st.x)):
             # a grain put to sleep by a stalled chatter wakes unless it is held
             if st.stalled[i] != 0:
