@@ -267,6 +267,48 @@ def test_a_grain_on_a_tilted_support_moves_as_coulombs_law_says(psi_deg, contact
     assert sim.events["speed_elastic"] > 50 and not sim.asleep[1]  # a chatter, awake
 
 
+def _tilted(psi_deg, *sets, stops=(0.6,)):
+    """The tilted support's sphere-mass disk (frictional contacts, no fluid)
+    after advancing to each of `stops` in turn: its angle."""
+    psi0 = math.radians(psi_deg)
+    scene = load_scene("saltation-log", ["box.width=10", "grains.size_distribution=monodisperse",
+                                         "grains.mass_model=sphere", "fluid.profile=none",
+                                         "edmd.contacts=frictional", *sets])
+    r = 1.0 + 1e-6
+    bed = Bed(np.array([5.0, 5.0 + r * math.sin(psi0)]), np.array([0.0, r * math.cos(psi0)]),
+              np.ones(2), np.array([True, False]), L)
+    sim = Simulation(scene, bed, velocities=(np.zeros(2), np.zeros(2)))
+    for t in stops:
+        sim.advance(t)
+    x, y = c.state_at(sim.st, sim.time)[:2]
+    return math.atan2(x[1] - 5.0, y[1]), sim
+
+
+@pytest.mark.parametrize("psi_deg", [30.0, 70.0])
+def test_friction_steps_act_where_a_finer_drag_step_would(psi_deg):
+    """edmd.friction_steps = 10 applies Coulomb's impulses at the times of
+    drag updates 0.001 apart: with no fluid and an awake grain (one support
+    does not hold it) the drag updates do nothing else, so the grain moves as
+    with edmd.dt_drag = 0.001, up to the round-off of the step times (measured
+    2e-12 rad; tolerance 1e-9), while the impulses every 0.01 t0 leave it 3e-4
+    rad (30 degrees, rolling) and 3e-4 rad (70, slipping) away.  Stopping on
+    the way (mid-interval too) changes nothing, to the last bit."""
+    fine, sim = _tilted(psi_deg, "edmd.dt_drag=0.001")
+    steps, sim_steps = _tilted(psi_deg, "edmd.friction_steps=10")
+    coarse, _ = _tilted(psi_deg)
+    assert abs(steps - fine) < 1e-9
+    assert abs(coarse - fine) > 1e-4
+    assert sim_steps.events["drag_updates"] == 60 and sim.events["drag_updates"] == 600
+    assert _tilted(psi_deg, "edmd.friction_steps=10", stops=(0.1234, 0.3, 0.6))[0] == steps
+
+
+def test_friction_steps_need_frictional_contacts():
+    with pytest.raises(SceneError, match="edmd.friction_steps"):
+        load_scene("saltation-log", ["edmd.friction_steps=10"])
+    with pytest.raises(SceneError, match="edmd.friction_steps"):
+        load_scene("saltation-log", ["edmd.contacts=frictional", "edmd.friction_steps=0"])
+
+
 def _slot(*sets):
     """A grain moving at 0.1 sqrt(g d) along the line between two fixed grains
     that touch it on either side (centres 1 d from it, at its height): with

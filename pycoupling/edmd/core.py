@@ -170,6 +170,8 @@ PARAMS = (
     "feedback", "fb_n", "fb_dh",  # fluid feedback on; the grid's cells and spacing
     "overlap_tol",
     "frictional", "mu_s",  # edmd.contacts = 'frictional'; its Coulomb coefficient
+    "fr_steps",            # edmd.friction_steps: Coulomb's impulses this many times per
+                           #  drag update (advance_to)
 )
 FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
 
@@ -1362,19 +1364,42 @@ def drag_and_sleep(st, now, dt, apply_drag):
         sleep_test(st, now)
 
 
+@numba.njit(cache=True, inline="always")
+def friction_time(k, n, dt_drag):
+    """The k-th friction step's time with n steps per drag interval: on a drag
+    update (k a multiple of n) exactly that update's time (k / n) dt_drag."""
+    return (k // n) * dt_drag + (k % n) * (dt_drag / n)
+
+
 @numba.njit(cache=True)
 def advance_to(st, now, t_stop, dt_drag, k_drag, apply_drag, max_events):
     """From `now` to t_stop: events in time order, with the drag update and
     the sleep test at every drag time k dt_drag (k from k_drag on) up to and
-    including t_stop.  Returns (events processed, the time reached, the next
-    k_drag); it stops early after max_events or on an error (cnt[C_STATUS])."""
+    including t_stop, and with frictional contacts and edmd.friction_steps
+    n > 1 Coulomb's impulses alone (contact_friction) at the n - 1 times
+    between two drag updates, every dt_drag / n.  Returns (events processed,
+    the time reached, the next k_drag); it stops early after max_events or on
+    an error (cnt[C_STATUS])."""
     n = 0
+    nf = st.fr_steps
+    k_fr = (k_drag - 1) * nf + 1  # the next friction step (a drag update when k_fr % nf == 0)
+    substeps = st.frictional and nf > 1 and dt_drag > 0.0
+    if substeps:
+        while friction_time(k_fr, nf, dt_drag) <= now and k_fr % nf != 0:
+            k_fr += 1
     while True:
         t_next = t_stop
         at_drag = False
+        at_friction = False
         if dt_drag > 0.0 and k_drag * dt_drag <= t_stop:
             t_next = k_drag * dt_drag
             at_drag = True
+        if substeps and k_fr % nf != 0:
+            t_fr = friction_time(k_fr, nf, dt_drag)
+            if t_fr < t_next or (t_fr <= t_stop and not at_drag):
+                t_next = t_fr
+                at_drag = False
+                at_friction = True
         n += run_until(st, t_next, max_events - n)
         if n >= max_events or st.cnt[C_STATUS] != ST_OK:
             return n, now, k_drag
@@ -1382,6 +1407,10 @@ def advance_to(st, now, t_stop, dt_drag, k_drag, apply_drag, max_events):
         if at_drag:
             drag_and_sleep(st, now, dt_drag, apply_drag)
             k_drag += 1
+            k_fr = (k_drag - 1) * nf + 1
+        elif at_friction:
+            contact_friction(st, now)
+            k_fr += 1
         if now >= t_stop and not (dt_drag > 0.0 and k_drag * dt_drag <= t_stop):
             return n, now, k_drag
 
