@@ -386,11 +386,12 @@ class Edmd:
     static_friction: Coulomb's coefficient of the lasting contacts (None: the
     scene's grains.friction, LIGGGHTS' coefficientFriction, also with
     edmd.match, which only replaces the collision rule's coefficients).
-    friction_steps: with frictional contacts, how many times per drag update
-    the chatter's Coulomb impulses act (every dt_drag / friction_steps, each at
-    most mu_s times the normal impulse since the last; pycoupling.edmd.core,
-    contact_friction).  The friction's accuracy follows this step, not the
-    drag's; 1 (default) is the first model, the impulses at the drag update.
+    contact_steps: how many times per drag update the lasting contacts are
+    updated, every dt_drag / contact_steps (pycoupling.edmd.core,
+    contact_update): the Coulomb impulses of frictional contacts' chatter
+    (each at most mu_s times the normal impulse since the last update), and
+    the sleep test.  Their accuracy follows this step, not the drag's; 1
+    (default) updates them at the drag updates, as before the setting.
     """
     tc: float = 1e-4
     elastic_speed: float = 0.005
@@ -404,7 +405,7 @@ class Edmd:
     match: str = "none"
     contacts: str = "smooth"
     static_friction: float | None = None
-    friction_steps: int = 1
+    contact_steps: int = 1
 
     def validate(self) -> None:
         _non_negative("edmd.tc", self.tc)
@@ -431,12 +432,12 @@ class Edmd:
                                                 and 0.0 <= self.static_friction <= 10.0),
                "edmd.static_friction", self.static_friction,
                "a number in [0, 10], or unset (grains.friction)")
-        _check(isinstance(self.friction_steps, int) and not isinstance(self.friction_steps, bool)
-               and 1 <= self.friction_steps <= 1000, "edmd.friction_steps", self.friction_steps,
+        _check(isinstance(self.contact_steps, int) and not isinstance(self.contact_steps, bool)
+               and 1 <= self.contact_steps <= 1000, "edmd.contact_steps", self.contact_steps,
                "an integer in [1, 1000]")
-        _check(self.friction_steps == 1 or self.contacts == "frictional", "edmd.friction_steps",
-               self.friction_steps, "1 unless edmd.contacts = 'frictional' (smooth contacts "
-               "have no friction to apply)")
+        _check(self.contact_steps == 1 or self.sleep, "edmd.contact_steps", self.contact_steps,
+               "1 when edmd.sleep = false (with no sleeping and smooth contacts there is "
+               "nothing to update)")
 
 
 @dataclass(frozen=True)
@@ -507,7 +508,7 @@ IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
                      ("liggghts", "library"): "libliggghts.so.3",
                      ("liggghts", "dt_drag"): 0.01, ("bed", "column_width"): 10.0,
                      ("edmd", "contacts"): "smooth", ("edmd", "static_friction"): None,
-                     ("edmd", "friction_steps"): 1}
+                     ("edmd", "contact_steps"): 1}
 
 
 @dataclass(frozen=True)

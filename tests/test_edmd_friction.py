@@ -285,28 +285,28 @@ def _tilted(psi_deg, *sets, stops=(0.6,)):
 
 
 @pytest.mark.parametrize("psi_deg", [30.0, 70.0])
-def test_friction_steps_act_where_a_finer_drag_step_would(psi_deg):
-    """edmd.friction_steps = 10 applies Coulomb's impulses at the times of
-    drag updates 0.001 apart: with no fluid and an awake grain (one support
-    does not hold it) the drag updates do nothing else, so the grain moves as
+def test_contact_steps_act_where_a_finer_drag_step_would(psi_deg):
+    """edmd.contact_steps = 10 updates the lasting contacts (Coulomb's
+    impulses, the sleep test) at the times of drag updates 0.001 apart: with
+    no fluid the drag updates do nothing else, so the grain moves as
     with edmd.dt_drag = 0.001, up to the round-off of the step times (measured
     2e-12 rad; tolerance 1e-9), while the impulses every 0.01 t0 leave it 3e-4
     rad (30 degrees, rolling) and 3e-4 rad (70, slipping) away.  Stopping on
     the way (mid-interval too) changes nothing, to the last bit."""
     fine, sim = _tilted(psi_deg, "edmd.dt_drag=0.001")
-    steps, sim_steps = _tilted(psi_deg, "edmd.friction_steps=10")
+    steps, sim_steps = _tilted(psi_deg, "edmd.contact_steps=10")
     coarse, _ = _tilted(psi_deg)
     assert abs(steps - fine) < 1e-9
     assert abs(coarse - fine) > 1e-4
     assert sim_steps.events["drag_updates"] == 60 and sim.events["drag_updates"] == 600
-    assert _tilted(psi_deg, "edmd.friction_steps=10", stops=(0.1234, 0.3, 0.6))[0] == steps
+    assert _tilted(psi_deg, "edmd.contact_steps=10", stops=(0.1234, 0.3, 0.6))[0] == steps
 
 
-def test_friction_steps_need_frictional_contacts():
-    with pytest.raises(SceneError, match="edmd.friction_steps"):
-        load_scene("saltation-log", ["edmd.friction_steps=10"])
-    with pytest.raises(SceneError, match="edmd.friction_steps"):
-        load_scene("saltation-log", ["edmd.contacts=frictional", "edmd.friction_steps=0"])
+def test_contact_steps_are_checked():
+    with pytest.raises(SceneError, match="edmd.contact_steps"):
+        load_scene("saltation-log", ["edmd.sleep=false", "edmd.contact_steps=10"])
+    with pytest.raises(SceneError, match="edmd.contact_steps"):
+        load_scene("saltation-log", ["edmd.contacts=frictional", "edmd.contact_steps=0"])
 
 
 def _slot(*sets):

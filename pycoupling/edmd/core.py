@@ -62,7 +62,7 @@ the above and the default).  Two changes, both in the lasting contacts:
   friction.  Now the normal impulses of each pair's elastic collisions are
   summed between drag updates (``record_contact``: that is N dt), and at the
   update the pair gets a tangential impulse against its slip at the contact
-  point, at most mu_s N dt and at most what stops the slip (``contact_friction``):
+  point, at most mu_s N dt and at most what stops the slip (``contact_ciction``):
   Coulomb's law in impulses every edmd.dt_drag, so that a grain on a tilted
   support rolls, or slips past its friction angle, as the law says
   (tests/test_edmd_friction.py).  Friction drains a chatter's energy, so a
@@ -170,8 +170,8 @@ PARAMS = (
     "feedback", "fb_n", "fb_dh",  # fluid feedback on; the grid's cells and spacing
     "overlap_tol",
     "frictional", "mu_s",  # edmd.contacts = 'frictional'; its Coulomb coefficient
-    "fr_steps",            # edmd.friction_steps: Coulomb's impulses this many times per
-                           #  drag update (advance_to)
+    "contact_steps",       # edmd.contact_steps: the lasting contacts' updates per drag
+                           #  update (advance_to)
 )
 FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
 
@@ -766,7 +766,7 @@ def record_contact(st, i, k, Pn):
 
 
 @numba.njit(cache=True)
-def contact_friction(st, now):
+def contact_ciction(st, now):
     """Coulomb friction in the lasting contacts, at a drag update: for every
     awake grain and each partner of its lasting (elastic and smooth)
     collisions since the last update, a tangential impulse at the contact
@@ -1351,23 +1351,32 @@ def drag_and_sleep(st, now, dt, apply_drag):
                 if u != 0.0:
                     deposit(h, st.m[i] * drag_at_rest(u, st.tau, st.drag_law) * dt, st.fb_dh,
                             st.fb_n, st.fb_cells, st.fb_ext, True)
+    st.cnt[C_DRAG] += 1
+    contact_update(st, now)
+
+
+@numba.njit(cache=True)
+def contact_update(st, now):
+    """The lasting contacts' update, at a drag update and (edmd.contact_steps)
+    between them: with frictional contacts Coulomb's impulses of the chatter
+    since the last update, and the hold of the grains put to sleep by a
+    stalled chatter; then (edmd.sleep) the sleep test."""
     if st.frictional:
-        contact_friction(st, now)
+        contact_ciction(st, now)
         for i in range(len(st.x)):
             # a grain put to sleep by a stalled chatter wakes unless it is held
             if st.stalled[i] != 0:
                 st.stalled[i] = 0
                 if st.asleep[i] == ASLEEP and pocket(st, i, now, False) < 0.0:
                     wake(st, i, now)
-    st.cnt[C_DRAG] += 1
     if st.sleep and st.g > 0.0:
         sleep_test(st, now)
 
 
 @numba.njit(cache=True, inline="always")
-def friction_time(k, n, dt_drag):
-    """The k-th friction step's time with n steps per drag interval: on a drag
-    update (k a multiple of n) exactly that update's time (k / n) dt_drag."""
+def contact_time(k, n, dt_drag):
+    """The k-th contact update's time with n updates per drag interval: on a
+    drag update (k a multiple of n) exactly that update's time (k / n) dt_drag."""
     return (k // n) * dt_drag + (k % n) * (dt_drag / n)
 
 
@@ -1375,31 +1384,31 @@ def friction_time(k, n, dt_drag):
 def advance_to(st, now, t_stop, dt_drag, k_drag, apply_drag, max_events):
     """From `now` to t_stop: events in time order, with the drag update and
     the sleep test at every drag time k dt_drag (k from k_drag on) up to and
-    including t_stop, and with frictional contacts and edmd.friction_steps
-    n > 1 Coulomb's impulses alone (contact_friction) at the n - 1 times
-    between two drag updates, every dt_drag / n.  Returns (events processed,
-    the time reached, the next k_drag); it stops early after max_events or on
-    an error (cnt[C_STATUS])."""
+    including t_stop, and with edmd.contact_steps n > 1 the lasting contacts'
+    update alone (contact_update) at the n - 1 times between two drag
+    updates, every dt_drag / n.  Returns (events processed, the time reached,
+    the next k_drag); it stops early after max_events or on an error
+    (cnt[C_STATUS])."""
     n = 0
-    nf = st.fr_steps
-    k_fr = (k_drag - 1) * nf + 1  # the next friction step (a drag update when k_fr % nf == 0)
-    substeps = st.frictional and nf > 1 and dt_drag > 0.0
+    nc = st.contact_steps
+    k_c = (k_drag - 1) * nc + 1  # the next contact update (a drag update when k_c % nc == 0)
+    substeps = nc > 1 and dt_drag > 0.0
     if substeps:
-        while friction_time(k_fr, nf, dt_drag) <= now and k_fr % nf != 0:
-            k_fr += 1
+        while contact_time(k_c, nc, dt_drag) <= now and k_c % nc != 0:
+            k_c += 1
     while True:
         t_next = t_stop
         at_drag = False
-        at_friction = False
+        at_contacts = False
         if dt_drag > 0.0 and k_drag * dt_drag <= t_stop:
             t_next = k_drag * dt_drag
             at_drag = True
-        if substeps and k_fr % nf != 0:
-            t_fr = friction_time(k_fr, nf, dt_drag)
-            if t_fr < t_next or (t_fr <= t_stop and not at_drag):
-                t_next = t_fr
+        if substeps and k_c % nc != 0:
+            t_c = contact_time(k_c, nc, dt_drag)
+            if t_c < t_next or (t_c <= t_stop and not at_drag):
+                t_next = t_c
                 at_drag = False
-                at_friction = True
+                at_contacts = True
         n += run_until(st, t_next, max_events - n)
         if n >= max_events or st.cnt[C_STATUS] != ST_OK:
             return n, now, k_drag
@@ -1407,10 +1416,10 @@ def advance_to(st, now, t_stop, dt_drag, k_drag, apply_drag, max_events):
         if at_drag:
             drag_and_sleep(st, now, dt_drag, apply_drag)
             k_drag += 1
-            k_fr = (k_drag - 1) * nf + 1
-        elif at_friction:
-            contact_friction(st, now)
-            k_fr += 1
+            k_c = (k_drag - 1) * nc + 1
+        elif at_contacts:
+            contact_update(st, now)
+            k_c += 1
         if now >= t_stop and not (dt_drag > 0.0 and k_drag * dt_drag <= t_stop):
             return n, now, k_drag
 

@@ -47,7 +47,7 @@ DIMENSIONS = (2, 3)
 #: the State fields of the fluid feedback, and the Python-side arrays of its window
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
-CONTACT_PARAMS = ("frictional", "mu_s", "fr_steps")
+CONTACT_PARAMS = ("frictional", "mu_s", "contact_steps")
 CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled")
 
 
@@ -61,12 +61,12 @@ def contact_arrays(scene, n: int) -> dict:
 
 def contact_params(scene) -> dict:
     """The lasting contacts' numbers (edmd.contacts, edmd.static_friction,
-    edmd.friction_steps)."""
+    edmd.contact_steps)."""
     e = scene.edmd
     mu_s = e.static_friction if e.static_friction is not None else scene.grains.friction
     return {"frictional": e.contacts == "frictional",
             "mu_s": float(mu_s) if e.contacts == "frictional" else 0.0,
-            "fr_steps": int(e.friction_steps)}
+            "contact_steps": int(e.contact_steps)}
 
 
 def check_scene(scene: Scene) -> None:
