@@ -70,6 +70,13 @@ the above and the default).  Two changes, both in the lasting contacts:
   elastic collisions come 16 in a row within collapse_interval falls asleep
   when it is slow or its partner is static, and at the next drag update it
   wakes again unless it is held (``stalled``).
+- *The contacts' own step* (edmd.contact_steps = n).  The update of the
+  lasting contacts (the impulses above, the stalled grains' hold and the sleep
+  test: ``contact_update``) comes at every drag update and, for n > 1, at the
+  n - 1 times between two of them, every dt_drag / n, without the drag's work.
+  How long a woken grain chatters before it can rest again, and how finely
+  Coulomb's law acts, follow that step: in 3D the flux of frictional edmd
+  depends on it (docs/results.md, 'The lasting contacts' own step').
 """
 from __future__ import annotations
 
