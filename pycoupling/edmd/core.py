@@ -62,7 +62,7 @@ the above and the default).  Two changes, both in the lasting contacts:
   friction.  Now the normal impulses of each pair's elastic collisions are
   summed between drag updates (``record_contact``: that is N dt), and at the
   update the pair gets a tangential impulse against its slip at the contact
-  point, at most mu_s N dt and at most what stops the slip (``contact_ciction``):
+  point, at most mu_s N dt and at most what stops the slip (``contact_friction``):
   Coulomb's law in impulses every edmd.dt_drag, so that a grain on a tilted
   support rolls, or slips past its friction angle, as the law says
   (tests/test_edmd_friction.py).  Friction drains a chatter's energy, so a
@@ -773,7 +773,7 @@ def record_contact(st, i, k, Pn):
 
 
 @numba.njit(cache=True)
-def contact_ciction(st, now):
+def contact_friction(st, now):
     """Coulomb friction in the lasting contacts, at a drag update: for every
     awake grain and each partner of its lasting (elastic and smooth)
     collisions since the last update, a tangential impulse at the contact
@@ -1369,7 +1369,7 @@ def contact_update(st, now):
     since the last update, and the hold of the grains put to sleep by a
     stalled chatter; then (edmd.sleep) the sleep test."""
     if st.frictional:
-        contact_ciction(st, now)
+        contact_friction(st, now)
         for i in range(len(st.x)):
             # a grain put to sleep by a stalled chatter wakes unless it is held
             if st.stalled[i] != 0:
