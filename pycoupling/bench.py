@@ -11,11 +11,12 @@
    needs until its Q_s has a 5 % error bar (one run's error bar,
    analysis.saturation.time_to_relative_error; NaN when the run ends first);
    and the same for edmd with frictional lasting contacts (edmd.contacts =
-   'frictional') on that bed.
+   'frictional') on that bed, updated at the drag updates and, keys
+   *_frictional_steps_*, every 0.001 t0 (edmd.contact_steps = 10).
 3. edmd's cost against the bed's depth: wall time per t0 on the seed
    sweep's scene with bed.n_grains and twice as many grains (same width), at
    every u* of the seed sweep, the mean over beds of three seeds; smooth
-   and frictional lasting contacts.
+   and frictional lasting contacts (with and without edmd.contact_steps = 10).
 4. edmd on a hard-sphere gas (hard-sphere-gas, volume fraction 0.3):
    collisions per second at 10,000 and 100,000 spheres; and saltation-log-3d
    side by side as in 2.
@@ -135,6 +136,12 @@ def _engine_figures(summary: dict, series: pd.DataFrame) -> dict:
             "t_sat_t0": t_sat, "t0_to_5pc_error": t5, "wall_s_to_5pc_error": wall5}
 
 
+#: the frictional edmd variants that side_by_side times beside smooth edmd
+FRICTIONAL_VARIANTS = (("frictional", {"edmd.contacts": "frictional"}),
+                       ("frictional_steps", {"edmd.contacts": "frictional",
+                                             "edmd.contact_steps": 10}))
+
+
 def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
     """Both engines on one bed; figures keyed by label."""
     out = {}
@@ -147,15 +154,16 @@ def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
         lg, pd.read_csv(folder / f"{label}-liggghts" / "timeseries.csv")).items()})
     out[f"{label}_speed_ratio_edmd_over_liggghts"] = (out[f"{label}_edmd_sim_t0_per_wall_s"]
                                                       / out[f"{label}_liggghts_sim_t0_per_wall_s"])
-    # edmd with frictional lasting contacts (edmd.contacts), on the same bed
-    fr_scene = edmd_scene.replace(**{"edmd.contacts": "frictional"})
-    f = run_scene(fr_scene, "edmd", folder / f"{label}-edmd-frictional",
-                  bed_file=folder / f"{label}-edmd" / "bed.csv")
-    out.update({f"{label}_edmd_frictional_{k}": v for k, v in _engine_figures(
-        f, pd.read_csv(folder / f"{label}-edmd-frictional" / "timeseries.csv")).items()})
-    out[f"{label}_speed_ratio_edmd_frictional_over_liggghts"] = (
-        out[f"{label}_edmd_frictional_sim_t0_per_wall_s"]
-        / out[f"{label}_liggghts_sim_t0_per_wall_s"])
+    # edmd with frictional lasting contacts (edmd.contacts), on the same bed, updated at
+    # the drag updates and every 0.001 t0 (edmd.contact_steps = 10)
+    for name, sets in FRICTIONAL_VARIANTS:
+        f = run_scene(edmd_scene.replace(**sets), "edmd", folder / f"{label}-edmd-{name}",
+                      bed_file=folder / f"{label}-edmd" / "bed.csv")
+        out.update({f"{label}_edmd_{name}_{k}": v for k, v in _engine_figures(
+            f, pd.read_csv(folder / f"{label}-edmd-{name}" / "timeseries.csv")).items()})
+        out[f"{label}_speed_ratio_edmd_{name}_over_liggghts"] = (
+            out[f"{label}_edmd_{name}_sim_t0_per_wall_s"]
+            / out[f"{label}_liggghts_sim_t0_per_wall_s"])
     out[f"{label}_grains"] = e["n_grains"]
     out[f"{label}_edmd_events"] = e["events"]
     return out
@@ -199,11 +207,12 @@ def feedback_cost(duration: float, folder: Path, engines=("edmd", "liggghts")) -
 
 def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
     """edmd's wall time per t0 at bed.n_grains and twice as many (section 3),
-    with smooth lasting contacts (keys depth_*) and frictional ones (keys
-    depth_frictional_*)."""
+    with smooth lasting contacts (keys depth_*) and the FRICTIONAL_VARIANTS
+    (keys depth_frictional_*, depth_frictional_steps_*)."""
     spec = load_sweep("seed")
     out = {}
-    for contacts, prefix in (("smooth", "depth"), ("frictional", "depth_frictional")):
+    for name, sets in (("smooth", {}),) + FRICTIONAL_VARIANTS:
+        prefix = "depth" if name == "smooth" else f"depth_{name}"
         for prof in spec.profiles:
             for u in prof.u_star:
                 walls = {}
@@ -213,8 +222,7 @@ def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
                         base = seed_sweep_scene(prof.label, u, "edmd")
                         n = base.bed.n_grains * factor
                         scene = base.replace(**{"bed.n_grains": n, "bed.seed": seed,
-                                                "run.duration": duration,
-                                                "edmd.contacts": contacts})
+                                                "run.duration": duration, **sets})
                         with tempfile.TemporaryDirectory() as d:
                             s = run_scene(scene, "edmd", Path(d))
                         per.append(s["engine_wall_time_s"] / s["sim_time"])
@@ -223,7 +231,7 @@ def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
                 out[f"{key}_wall_s_per_t0_N"] = walls[1]
                 out[f"{key}_wall_s_per_t0_2N"] = walls[2]
                 out[f"{key}_ratio"] = walls[2] / walls[1]
-                print(f"  depth {contacts} {prof.label} u*={u:g}: {1000 * walls[1]:.1f} ms/t0 "
+                print(f"  depth {name} {prof.label} u*={u:g}: {1000 * walls[1]:.1f} ms/t0 "
                       f"at N, {1000 * walls[2]:.1f} at 2N (x{walls[2] / walls[1]:.2f})",
                       flush=True)
     return out
@@ -375,7 +383,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"edmd frictional {figures[f'{label}_edmd_frictional_sim_t0_per_wall_s']:.3g}"
                       f" t0/s (x{figures[f'{label}_speed_ratio_edmd_frictional_over_liggghts']:.2f}"
                       f", Q_s {figures[f'{label}_edmd_frictional_mean_flux']:.3g} against "
-                      f"{figures[f'{label}_edmd_mean_flux']:.3g} smooth)", flush=True)
+                      f"{figures[f'{label}_edmd_mean_flux']:.3g} smooth); with contact_steps = 10 "
+                      f"{figures[f'{label}_edmd_frictional_steps_sim_t0_per_wall_s']:.3g} t0/s (x"
+                      f"{figures[f'{label}_speed_ratio_edmd_frictional_steps_over_liggghts']:.2f}, "
+                      f"Q_s {figures[f'{label}_edmd_frictional_steps_mean_flux']:.3g})", flush=True)
     print("the cost of fluid feedback (wall time per t0 over the imposed fluid's):", flush=True)
     engines = ("edmd",) if args.no_liggghts else ("edmd", "liggghts")
     with tempfile.TemporaryDirectory() as d:
