@@ -1411,8 +1411,9 @@ def advance_to(st, now, t_stop, dt_drag, k_drag, apply_drag, max_events):
             t_next = k_drag * dt_drag
             at_drag = True
         if substeps and k_c % nc != 0:
+            # strictly between two drag updates, so before any drag update due here
             t_c = contact_time(k_c, nc, dt_drag)
-            if t_c < t_next or (t_c <= t_stop and not at_drag):
+            if t_c <= t_next:
                 t_next = t_c
                 at_drag = False
                 at_contacts = True
