@@ -554,10 +554,11 @@ def is_support(st, k, with_marked):
 
 
 @numba.njit(cache=True)
-def pocket(st, j, now, with_marked):
+def pocket(st, j, now, with_marked, with_friction=True):
     """Whether grain j is held, and its barrier: -1 when its supports (static
     grains, and the marked ones with_marked, within CONTACT_GAP) do not have
-    its load in the cone of their normals; INF when they cage it (their
+    its load in the cone of their normals (and, with_friction, friction does
+    not hold it: friction_hold, which gives no barrier); INF when they cage it (their
     normals leave no direction free: no gap of pi between them, so that it
     cannot move while they stay); otherwise the energy per unit mass it
     needs to climb out over either support that brackets the load (>= 0).
@@ -600,6 +601,8 @@ def pocket(st, j, now, with_marked):
                         far_r = min(far_r, dphi)
             k = st.nxt[k]
     if kl < 0 or kr < 0 or best_l - best_r > math.pi:
+        if not with_friction:
+            return -1.0
         return friction_hold(st, j, now, with_marked, -ax, g)
     if best_l - best_r < math.pi and far_r + 2.0 * math.pi - far_l < math.pi:
         return INF
@@ -1057,7 +1060,10 @@ def wake(st, j, now):
 @numba.njit(cache=True)
 def sleep_test(st, now):
     """After a drag update: the awake grains that are held fall asleep, the
-    slow ones together (slow grains holding each other), then the trapped."""
+    slow ones together (slow grains holding each other), then the trapped.
+    Only a barrier > 0 can trap a grain, and only the normals' pocket in 2D
+    has one (friction_hold and held_3d give 0 at most), so the trapped are
+    sought in 2D alone and without friction's test."""
     vs2 = st.v_sleep * st.v_sleep
     cands = st.work
     ncand = 0
@@ -1070,7 +1076,7 @@ def sleep_test(st, now):
             st.mark[i] = 1
             cands[ncand] = i
             ncand += 1
-        else:
+        elif not is3d(st):
             st.energy[i] = kinetic_per_mass(st, i, vx, vy, vz)
             trapped[ntrap] = i
             ntrap += 1
@@ -1091,7 +1097,7 @@ def sleep_test(st, now):
     nsleep = 0
     for m in range(ntrap):
         i = trapped[m]
-        b = pocket(st, i, now, False)
+        b = pocket(st, i, now, False, False)
         if b > 0.0 and st.energy[i] < st.sleep_margin * b:
             trapped[nsleep] = i
             nsleep += 1
