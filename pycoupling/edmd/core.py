@@ -161,6 +161,8 @@ OTHER_ARRAYS = (
     "stalled",             # frictional contacts: per grain, 1 if it fell asleep in a
                            #  stalled chatter since the last drag update (its hold is
                            #  checked there)
+    "cone_a", "cone_f", "cone_i", "cone_g",  # scratch of friction_held: the cones'
+                           #  columns and cone_residual's work (cone_work)
 )
 PARAMS = (
     "dims",                # (0.0, 0.0) in 2D, (0.0, 0.0, 0.0) in 3D: see is3d
@@ -684,10 +686,25 @@ def support_normals(st, j, now, with_marked):
 # and mu_s, so the test errs on the side of a grain that slides (in 2D the cone's two
 # edges are exact)
 FRICTION_EDGES = 8
+# supports whose normals the sleep test takes (st.nrm's rows)
+SUPPORT_SLOTS = 32
 # partners of lasting collisions recorded per grain between two drag updates
 FRICTION_SLOTS = 6
 # a load counts as held when the best forces leave this much of it (unit) unbalanced
 HOLD_RESIDUAL = 1e-9
+# the edges' directions about the normal, cos and sin of 2 pi p / FRICTION_EDGES
+EDGE_ANGLES = np.array([[math.cos(2.0 * math.pi * p / FRICTION_EDGES),
+                         math.sin(2.0 * math.pi * p / FRICTION_EDGES)]
+                        for p in range(FRICTION_EDGES)])
+
+
+def cone_work(rows, cols):
+    """Scratch for cone_residual with A of shape (rows, cols): floats (x, z,
+    the residual, and a row for the caller's b), ints (the passive and banned
+    flags and the passive columns' list) and the normal equations' matrix."""
+    n = max(rows, cols)
+    # the passive set can reach rows + 1 columns, where they are found dependent
+    return np.zeros((4, n)), np.zeros((3, n), np.int64), np.zeros((rows + 1, rows + 2))
 
 
 @numba.njit(cache=True)
@@ -719,7 +736,8 @@ def friction_held(st, m, dx, dy):
     three = is3d(st)
     nedge = FRICTION_EDGES if three else 2
     mu = st.mu_s
-    A = np.zeros((6, m * nedge))
+    ncol = m * nedge
+    A = st.cone_a[:, :ncol]
     for k in range(m):
         nx, ny, nz = st.nrm[k, 0], st.nrm[k, 1], st.nrm[k, 2]
         # a unit tangent u and w = n x u (in 2D u is n turned by 90 degrees)
@@ -733,9 +751,9 @@ def friction_held(st, m, dx, dy):
         ux, uy, uz = ux / un, uy / un, uz / un
         wx, wy, wz = ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux
         for p in range(nedge):
-            ang = 2.0 * math.pi * p / nedge
-            cu, cw = math.cos(ang), math.sin(ang)
-            if not three:
+            if three:
+                cu, cw = EDGE_ANGLES[p, 0], EDGE_ANGLES[p, 1]
+            else:
                 cu, cw = (1.0, 0.0) if p == 0 else (-1.0, 0.0)
             ex = nx + mu * (cu * ux + cw * wx)
             ey = ny + mu * (cu * uy + cw * wy)
@@ -745,9 +763,10 @@ def friction_held(st, m, dx, dy):
             A[3, col] = ny * ez - nz * ey
             A[4, col] = nz * ex - nx * ez
             A[5, col] = nx * ey - ny * ex
-    b = np.zeros(6)
+    b = st.cone_f[3, :6]
+    b[:] = 0.0
     b[0], b[1] = dx, dy
-    return cone_residual(A, b) <= HOLD_RESIDUAL
+    return cone_residual(A, b, st.cone_f, st.cone_i, st.cone_g) <= HOLD_RESIDUAL
 
 
 @numba.njit(cache=True)
@@ -864,11 +883,11 @@ def contact_friction(st, now):
 
 
 @numba.njit(cache=True)
-def _solve_passive(A, b, idx, npass, z):
+def _solve_passive(A, b, idx, npass, z, G):
     """z[idx[:npass]] = the least-squares solution of A[:, idx[:npass]] z = b
     (normal equations, Gaussian elimination with partial pivoting; the systems
-    have at most 6 independent columns); False when those columns are dependent."""
-    G = np.zeros((npass, npass + 1))
+    have at most 6 independent columns; G: scratch of at least npass rows and
+    npass + 1 columns); False when those columns are dependent."""
     rows = A.shape[0]
     scale = 0.0
     for p in range(npass):
@@ -905,22 +924,30 @@ def _solve_passive(A, b, idx, npass, z):
 
 
 @numba.njit(cache=True)
-def cone_residual(A, b):
+def cone_residual(A, b, fw, iw, G):
     """min |A x - b| over x >= 0: Lawson & Hanson's active-set method for
     non-negative least squares (Solving Least Squares Problems, 1974, ch. 23),
-    for the friction test's small systems."""
+    for the friction test's small systems; fw, iw, G: its scratch (cone_work,
+    the hot loops allocate nothing)."""
     rows, n = A.shape
-    x = np.zeros(n)
-    z = np.zeros(n)
-    passive = np.zeros(n, np.bool_)
-    banned = np.zeros(n, np.bool_)  # columns dependent on the passive ones
-    idx = np.zeros(n, np.int64)
-    res = b.copy()
+    x = fw[0, :n]
+    z = fw[1, :n]
+    res = fw[2, :rows]
+    passive = iw[0, :n]
+    banned = iw[1, :n]  # columns dependent on the passive ones
+    idx = iw[2, :n]
+    for k in range(n):
+        x[k] = 0.0
+        z[k] = 0.0
+        passive[k] = 0
+        banned[k] = 0
+    for r in range(rows):
+        res[r] = b[r]
     for _ in range(3 * n + 10):
         # the gradient w = A^T (b - A x); the most promising column outside P
         best, t = 1e-12, -1
         for k in range(n):
-            if passive[k] or banned[k]:
+            if passive[k] != 0 or banned[k] != 0:
                 continue
             w = 0.0
             for r in range(rows):
@@ -929,17 +956,17 @@ def cone_residual(A, b):
                 best, t = w, k
         if t < 0:
             break
-        passive[t] = True
+        passive[t] = 1
         while True:
             npass = 0
             for k in range(n):
                 z[k] = 0.0
-                if passive[k]:
+                if passive[k] != 0:
                     idx[npass] = k
                     npass += 1
-            if not _solve_passive(A, b, idx, npass, z):
-                passive[t] = False
-                banned[t] = True
+            if not _solve_passive(A, b, idx, npass, z, G):
+                passive[t] = 0
+                banned[t] = 1
                 break
             alpha = 2.0
             for p in range(npass):
@@ -950,14 +977,14 @@ def cone_residual(A, b):
             if alpha >= 1.0:
                 for k in range(n):
                     x[k] = z[k]
-                    banned[k] = False  # a new passive set: dependences change
+                    banned[k] = 0  # a new passive set: dependences change
                 break
             for p in range(npass):
                 k = idx[p]
                 x[k] += alpha * (z[k] - x[k])
                 if x[k] <= 1e-15:
                     x[k] = 0.0
-                    passive[k] = False
+                    passive[k] = 0
         for r in range(rows):
             acc = b[r]
             for k in range(n):
@@ -1080,14 +1107,32 @@ def sleep_test(st, now):
             st.energy[i] = kinetic_per_mass(st, i, vx, vy, vz)
             trapped[ntrap] = i
             ntrap += 1
+    # the largest set of slow grains held by the static ones and each other:
+    # drop the unheld until none is left; after the first pass only the
+    # grains beside a dropped one (mark 2) can have lost their hold (a grain
+    # held by some supports is held by more), so only they are tested again
+    first = True
     again = True
     while again:
         again = False
         for m in range(ncand):
             i = cands[m]
-            if st.mark[i] != 0 and pocket(st, i, now, True) < 0.0:
+            if st.mark[i] == 0 or (st.mark[i] == 1 and not first):
+                continue
+            st.mark[i] = 1
+            if pocket(st, i, now, True) < 0.0:
                 st.mark[i] = 0
                 again = True
+                for n in range(n_neighbour_cells(st)):
+                    c = neighbour_cell(st, i, n)
+                    if c < 0:
+                        continue
+                    k = st.head[c]
+                    while k >= 0:
+                        if st.mark[k] == 1:
+                            st.mark[k] = 2
+                        k = st.nxt[k]
+        first = False
     for m in range(ncand):
         i = cands[m]
         if st.mark[i] != 0:

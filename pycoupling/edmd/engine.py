@@ -48,15 +48,19 @@ DIMENSIONS = (2, 3)
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
 CONTACT_PARAMS = ("frictional", "mu_s", "contact_steps")
-CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled")
+CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled", "cone_a", "cone_f", "cone_i", "cone_g")
 
 
 def contact_arrays(scene, n: int) -> dict:
     """The frictional contacts' records (core.record_contact; dummies when
-    smooth) and the stalled grains' flags (core.process_collision)."""
+    smooth), the stalled grains' flags (core.process_collision) and the
+    friction test's scratch (core.friction_held)."""
     shape = (n, c.FRICTION_SLOTS) if scene.edmd.contacts == "frictional" else (1, 1)
+    cols = c.FRICTION_EDGES * c.SUPPORT_SLOTS
+    cone_f, cone_i, cone_g = c.cone_work(6, cols)
     return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape),
-            "stalled": np.zeros(n, np.int64)}
+            "stalled": np.zeros(n, np.int64), "cone_a": np.zeros((6, cols)),
+            "cone_f": cone_f, "cone_i": cone_i, "cone_g": cone_g}
 
 
 def contact_params(scene) -> dict:
@@ -190,7 +194,7 @@ class Simulation:
                       ev_partner=np.full(n, -1, np.int64), heap=np.arange(n, dtype=np.int64),
                       hpos=np.arange(n, dtype=np.int64), awake=np.zeros(n, np.int64),
                       work=np.zeros(2 * n, np.int64),
-                      head=np.full(ncx * ncy * ncz, -1, np.int64), nrm=np.zeros((32, 3)),
+                      head=np.full(ncx * ncy * ncz, -1, np.int64), nrm=np.zeros((c.SUPPORT_SLOTS, 3)),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
                       log=np.zeros((max(log_events, 1), 4)),
                       fl=np.array([float(y_surface), float(y_surface)]), **fb,
