@@ -392,6 +392,12 @@ class Edmd:
     (each at most mu_s times the normal impulse since the last update), and
     the sleep test.  Their accuracy follows this step, not the drag's; 1
     (default) updates them at the drag updates, as before the setting.
+    release: when the sleeping grains on a grain that wakes lose its hold.
+    'at_once' (default, as before the setting): as it wakes, although it is
+    still at rest under them (a cascade through every grain whose supports
+    stop holding it).  'contact_update': at the next update of the lasting
+    contacts, after its sleep test, if they are not held then (a support
+    that is asleep again by then holds them still); needs edmd.sleep.
     """
     tc: float = 1e-4
     elastic_speed: float = 0.005
@@ -406,6 +412,7 @@ class Edmd:
     contacts: str = "smooth"
     static_friction: float | None = None
     contact_steps: int = 1
+    release: str = "at_once"
 
     def validate(self) -> None:
         _non_negative("edmd.tc", self.tc)
@@ -438,6 +445,9 @@ class Edmd:
         _check(self.contact_steps == 1 or self.sleep, "edmd.contact_steps", self.contact_steps,
                "1 when edmd.sleep = false (with no sleeping and smooth contacts there is "
                "nothing to update)")
+        _choice("edmd.release", self.release, ("at_once", "contact_update"))
+        _check(self.release == "at_once" or self.sleep, "edmd.release", self.release,
+               "'at_once' when edmd.sleep = false (only sleeping grains are released)")
 
 
 @dataclass(frozen=True)
@@ -508,7 +518,7 @@ IDENTITY_DEFAULTS = {("bed", "relax"): 0.0, ("fluid", "feedback"): "none",
                      ("liggghts", "library"): "libliggghts.so.3",
                      ("liggghts", "dt_drag"): 0.01, ("bed", "column_width"): 10.0,
                      ("edmd", "contacts"): "smooth", ("edmd", "static_friction"): None,
-                     ("edmd", "contact_steps"): 1}
+                     ("edmd", "contact_steps"): 1, ("edmd", "release"): "at_once"}
 
 
 @dataclass(frozen=True)

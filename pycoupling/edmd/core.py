@@ -161,6 +161,9 @@ OTHER_ARRAYS = (
     "stalled",             # frictional contacts: per grain, 1 if it fell asleep in a
                            #  stalled chatter since the last drag update (its hold is
                            #  checked there)
+    "loose",               # edmd.release = 'contact_update': per grain, 1 if a
+                           #  support of it woke since the last contact update (it
+                           #  is released there unless held)
     "cone_a", "cone_f", "cone_i", "cone_g",  # scratch of friction_held: the cones'
                            #  columns and cone_residual's work (cone_work)
 )
@@ -181,6 +184,7 @@ PARAMS = (
     "frictional", "mu_s",  # edmd.contacts = 'frictional'; its Coulomb coefficient
     "contact_steps",       # edmd.contact_steps: the lasting contacts' updates per drag
                            #  update (advance_to)
+    "defer_release",       # edmd.release = 'contact_update' (wake, contact_update)
 )
 FIELDS = GRAIN_FLOATS + GRAIN_INTS + OTHER_ARRAYS + PARAMS
 
@@ -1047,7 +1051,9 @@ def touching(st, m, k):
 @numba.njit(cache=True)
 def wake(st, j, now):
     """Wake the sleeping grain j at `now` (it becomes mobile, at rest), and
-    with it every sleeping grain that its supports stop holding."""
+    with it every sleeping grain that its supports stop holding; with
+    defer_release (edmd.release = 'contact_update') those grains are only
+    flagged (loose), and contact_update releases the ones not held then."""
     stack = st.stack
     stack[0] = j
     ns = 1
@@ -1076,7 +1082,10 @@ def wake(st, j, now):
                 continue
             m = st.head[c]
             while m >= 0:
-                if st.asleep[m] == ASLEEP and touching(st, m, k) and \
+                if st.defer_release:
+                    if st.asleep[m] == ASLEEP and touching(st, m, k):
+                        st.loose[m] = 1
+                elif st.asleep[m] == ASLEEP and touching(st, m, k) and \
                         pocket(st, m, now, False) < 0.0:
                     st.asleep[m] = WAKING
                     stack[ns] = m
@@ -1418,7 +1427,9 @@ def contact_update(st, now):
     """The lasting contacts' update, at a drag update and (edmd.contact_steps)
     between them: with frictional contacts Coulomb's impulses of the chatter
     since the last update, and the hold of the grains put to sleep by a
-    stalled chatter; then (edmd.sleep) the sleep test."""
+    stalled chatter; then (edmd.sleep) the sleep test; then (defer_release)
+    the release of the grains whose supports woke since the last update,
+    unless they are held now (those they release wait for the next one)."""
     if st.frictional:
         contact_friction(st, now)
         for i in range(len(st.x)):
@@ -1429,6 +1440,18 @@ def contact_update(st, now):
                     wake(st, i, now)
     if st.sleep and st.g > 0.0:
         sleep_test(st, now)
+    if st.defer_release:
+        loose = st.work
+        nloose = 0
+        for i in range(len(st.x)):
+            if st.loose[i] != 0:
+                st.loose[i] = 0
+                loose[nloose] = i
+                nloose += 1
+        for m in range(nloose):
+            i = loose[m]
+            if st.asleep[i] == ASLEEP and pocket(st, i, now, False) < 0.0:
+                wake(st, i, now)
 
 
 @numba.njit(cache=True, inline="always")

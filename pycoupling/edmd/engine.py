@@ -47,30 +47,34 @@ DIMENSIONS = (2, 3)
 #: the State fields of the fluid feedback, and the Python-side arrays of its window
 FEEDBACK_ARRAYS = ("fb_tab", "fb_cells", "fb_ext")
 FEEDBACK_PARAMS = ("feedback", "fb_n", "fb_dh")
-CONTACT_PARAMS = ("frictional", "mu_s", "contact_steps")
-CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled", "cone_a", "cone_f", "cone_i", "cone_g")
+CONTACT_PARAMS = ("frictional", "mu_s", "contact_steps", "defer_release")
+CONTACT_ARRAYS = ("fr_partner", "fr_impulse", "stalled", "loose", "cone_a", "cone_f", "cone_i",
+                  "cone_g")
 
 
 def contact_arrays(scene, n: int) -> dict:
     """The frictional contacts' records (core.record_contact; dummies when
-    smooth), the stalled grains' flags (core.process_collision) and the
-    friction test's scratch (core.friction_held)."""
+    smooth), the stalled grains' flags (core.process_collision), the flags
+    of grains to release (core.wake) and the friction test's scratch
+    (core.friction_held)."""
     shape = (n, c.FRICTION_SLOTS) if scene.edmd.contacts == "frictional" else (1, 1)
     cols = c.FRICTION_EDGES * c.SUPPORT_SLOTS
     cone_f, cone_i, cone_g = c.cone_work(6, cols)
     return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape),
-            "stalled": np.zeros(n, np.int64), "cone_a": np.zeros((6, cols)),
+            "stalled": np.zeros(n, np.int64), "loose": np.zeros(n, np.int64),
+            "cone_a": np.zeros((6, cols)),
             "cone_f": cone_f, "cone_i": cone_i, "cone_g": cone_g}
 
 
 def contact_params(scene) -> dict:
     """The lasting contacts' numbers (edmd.contacts, edmd.static_friction,
-    edmd.contact_steps)."""
+    edmd.contact_steps, edmd.release)."""
     e = scene.edmd
     mu_s = e.static_friction if e.static_friction is not None else scene.grains.friction
     return {"frictional": e.contacts == "frictional",
             "mu_s": float(mu_s) if e.contacts == "frictional" else 0.0,
-            "contact_steps": int(e.contact_steps)}
+            "contact_steps": int(e.contact_steps),
+            "defer_release": e.release == "contact_update"}
 
 
 def check_scene(scene: Scene) -> None:
