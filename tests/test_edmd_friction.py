@@ -172,16 +172,18 @@ def _energy(sim, scene):
     return float(np.sum(e[sim.mobile]))
 
 
+@pytest.mark.parametrize("release", ["at_once", "contact_update"])
 @pytest.mark.parametrize("dimensions", [2, 3])
-def test_a_collapsing_column_never_gains_energy_nor_overlaps(dimensions):
+def test_a_collapsing_column_never_gains_energy_nor_overlaps(dimensions, release):
     """The heap scene's column (80 grains, frictional contacts) collapsing for
     10 t0: at every 0.25 t0 its energy is at most the last one's (collisions
     dissipate or conserve it, a grain falling asleep loses its kinetic energy,
     a woken one starts at rest), up to round-off of 1e-12 relative; and no pair
-    overlaps by more than 1e-8 d at the end.  Grains fall asleep on the way."""
+    overlaps by more than 1e-8 d at the end.  Grains fall asleep on the way.
+    The same when grains on a woken one are released at the contact update."""
     from pycoupling.bed import build_bed
     over = {"bed.n_grains": 80, "bed.column_width": 6.0, "box.width": 30.0,
-            "edmd.contacts": "frictional"}
+            "edmd.contacts": "frictional", "edmd.release": release}
     if dimensions == 3:
         over.update({"box.dimensions": 3, "box.depth": 5.0, "bed.n_grains": 160})
     scene = load_scene("heap", over)
@@ -307,6 +309,10 @@ def test_contact_steps_are_checked():
         load_scene("saltation-log", ["edmd.sleep=false", "edmd.contact_steps=10"])
     with pytest.raises(SceneError, match="edmd.contact_steps"):
         load_scene("saltation-log", ["edmd.contacts=frictional", "edmd.contact_steps=0"])
+    with pytest.raises(SceneError, match="edmd.release"):
+        load_scene("saltation-log", ["edmd.release=later"])
+    with pytest.raises(SceneError, match="edmd.release"):
+        load_scene("saltation-log", ["edmd.sleep=false", "edmd.release=contact_update"])
 
 
 def _slot(*sets):
