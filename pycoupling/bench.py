@@ -12,11 +12,13 @@
    analysis.saturation.time_to_relative_error; NaN when the run ends first);
    and the same for edmd with frictional lasting contacts (edmd.contacts =
    'frictional') on that bed, updated at the drag updates and, keys
-   *_frictional_steps_*, every 0.001 t0 (edmd.contact_steps = 10).
+   *_frictional_steps_*, every 0.001 t0 (edmd.contact_steps = 10), and, keys
+   *_frictional_release_*, with that step and the grains on a woken one
+   released at the contact update (edmd.release = 'contact_update').
 3. edmd's cost against the bed's depth: wall time per t0 on the seed
    sweep's scene with bed.n_grains and twice as many grains (same width), at
    every u* of the seed sweep, the mean over beds of three seeds; smooth
-   and frictional lasting contacts (with and without edmd.contact_steps = 10).
+   and frictional lasting contacts (the variants of 2).
 4. edmd on a hard-sphere gas (hard-sphere-gas, volume fraction 0.3):
    collisions per second at 10,000 and 100,000 spheres; and saltation-log-3d
    side by side as in 2.
@@ -139,7 +141,10 @@ def _engine_figures(summary: dict, series: pd.DataFrame) -> dict:
 #: the frictional edmd variants that side_by_side times beside smooth edmd
 FRICTIONAL_VARIANTS = (("frictional", {"edmd.contacts": "frictional"}),
                        ("frictional_steps", {"edmd.contacts": "frictional",
-                                             "edmd.contact_steps": 10}))
+                                             "edmd.contact_steps": 10}),
+                       ("frictional_release", {"edmd.contacts": "frictional",
+                                               "edmd.contact_steps": 10,
+                                               "edmd.release": "contact_update"}))
 
 
 def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
@@ -208,7 +213,7 @@ def feedback_cost(duration: float, folder: Path, engines=("edmd", "liggghts")) -
 def depth_scaling(duration: float, seeds: tuple[int, ...]) -> dict:
     """edmd's wall time per t0 at bed.n_grains and twice as many (section 3),
     with smooth lasting contacts (keys depth_*) and the FRICTIONAL_VARIANTS
-    (keys depth_frictional_*, depth_frictional_steps_*)."""
+    (keys depth_frictional_*, depth_frictional_steps_*, depth_frictional_release_*)."""
     spec = load_sweep("seed")
     out = {}
     for name, sets in (("smooth", {}),) + FRICTIONAL_VARIANTS:
@@ -380,13 +385,11 @@ def main(argv: list[str] | None = None) -> int:
                       f"(x{figures[f'{label}_speed_ratio_edmd_over_liggghts']:.2f}); "
                       f"to a 5 % error bar: edmd {figures[f'{label}_edmd_wall_s_to_5pc_error']:.3g} s, "
                       f"LIGGGHTS {figures[f'{label}_liggghts_wall_s_to_5pc_error']:.3g} s; "
-                      f"edmd frictional {figures[f'{label}_edmd_frictional_sim_t0_per_wall_s']:.3g}"
-                      f" t0/s (x{figures[f'{label}_speed_ratio_edmd_frictional_over_liggghts']:.2f}"
-                      f", Q_s {figures[f'{label}_edmd_frictional_mean_flux']:.3g} against "
-                      f"{figures[f'{label}_edmd_mean_flux']:.3g} smooth); with contact_steps = 10 "
-                      f"{figures[f'{label}_edmd_frictional_steps_sim_t0_per_wall_s']:.3g} t0/s (x"
-                      f"{figures[f'{label}_speed_ratio_edmd_frictional_steps_over_liggghts']:.2f}, "
-                      f"Q_s {figures[f'{label}_edmd_frictional_steps_mean_flux']:.3g})", flush=True)
+                      f"Q_s {figures[f'{label}_edmd_mean_flux']:.3g} smooth; " + "; ".join(
+                          f"edmd {name} {figures[f'{label}_edmd_{name}_sim_t0_per_wall_s']:.3g}"
+                          f" t0/s (x{figures[f'{label}_speed_ratio_edmd_{name}_over_liggghts']:.2f}"
+                          f", Q_s {figures[f'{label}_edmd_{name}_mean_flux']:.3g})"
+                          for name, _ in FRICTIONAL_VARIANTS), flush=True)
     print("the cost of fluid feedback (wall time per t0 over the imposed fluid's):", flush=True)
     engines = ("edmd",) if args.no_liggghts else ("edmd", "liggghts")
     with tempfile.TemporaryDirectory() as d:
