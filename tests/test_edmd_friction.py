@@ -70,8 +70,9 @@ def test_non_negative_least_squares_gives_the_distance_to_the_cone():
     inside the cone of the columns, else the distance to the cone, here the
     quadrant x, y >= 0 of R^2 and a ray of R^3."""
     quadrant = np.array([[1.0, 0.0], [0.0, 1.0]])
-    assert c.cone_residual(quadrant, np.array([0.3, 0.7]), *c.cone_work(2, 2)) == pytest.approx(0.0, abs=1e-15)
-    assert c.cone_residual(quadrant, np.array([-2.0, 1.0]), *c.cone_work(2, 2)) == pytest.approx(2.0, rel=1e-14)
+    work = c.cone_work(2, 2)
+    assert c.cone_residual(quadrant, np.array([0.3, 0.7]), *work) == pytest.approx(0.0, abs=1e-15)
+    assert c.cone_residual(quadrant, np.array([-2.0, 1.0]), *work) == pytest.approx(2.0, rel=1e-14)
     ray = np.array([[1.0], [1.0], [0.0]])
     # the point (0, 2, 1) is sqrt(2)^2 + 1 = 3 (squared) from the nearest point (1, 1, 0)
     assert c.cone_residual(ray, np.array([0.0, 2.0, 1.0]),

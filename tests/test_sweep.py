@@ -157,8 +157,9 @@ def test_shipped_sweeps_plan(name):
 def test_the_friction_sweeps_run_both_contact_models_on_the_hard_limits_beds(name, dims):
     """Every bed of [study.hard_limit] has LIGGGHTS at three t_contact and edmd
     with smooth lasting contacts (its own and the matched collision rule) and
-    frictional ones (2D: with either rule; 3D: at the drag updates and with
-    edmd.contact_steps = 10), with a snapshot at the end (for the compaction)."""
+    frictional ones (2D: with either rule; 3D: at the drag updates, with
+    edmd.contact_steps = 10, and with it and edmd.release = 'contact_update'), with a
+    snapshot at the end (for the compaction)."""
     runs = plan(load_sweep(name))  # the hard limit's first t_contact and edmd's own
     assert {r.scene.dimensions for r in runs} == {dims}  # rule are the flux-law runs
     by_bed = {}
@@ -166,14 +167,16 @@ def test_the_friction_sweeps_run_both_contact_models_on_the_hard_limits_beds(nam
         key = (r.profile, r.scene.bed.seed)
         e = r.scene.edmd
         what = (r.engine, r.scene.liggghts.t_contact if r.engine == "liggghts" else
-                (e.contacts, e.match, e.contact_steps))
+                (e.contacts, e.match, e.contact_steps, e.release))
         by_bed.setdefault(key, set()).add(what)
         assert r.scene.run.snapshot_interval == r.scene.run.duration
     for key, what in by_bed.items():
-        frictional = ({("frictional", "none", 1), ("frictional", "liggghts", 1)} if dims == 2
-                      else {("frictional", "none", 1), ("frictional", "none", 10)})
+        frictional = ({("frictional", "none", 1, "at_once"),
+                       ("frictional", "liggghts", 1, "at_once")} if dims == 2 else {("frictional", "none", 1, "at_once"),
+                                         ("frictional", "none", 10, "at_once"),
+                                         ("frictional", "none", 10, "contact_update")})
         assert {w[1] for w in what if w[0] == "edmd"} == {
-            ("smooth", "none", 1), ("smooth", "liggghts", 1)} | frictional
+            ("smooth", "none", 1, "at_once"), ("smooth", "liggghts", 1, "at_once")} | frictional
         assert {w[1] for w in what if w[0] == "liggghts"} >= {0.01, 0.005, 0.0025}
 
 
