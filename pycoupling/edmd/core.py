@@ -77,6 +77,13 @@ the above and the default).  Two changes, both in the lasting contacts:
   How long a woken grain chatters before it can rest again, and how finely
   Coulomb's law acts, follow that step: in 3D the flux of frictional edmd
   depends on it (docs/results.md, 'The lasting contacts' own step').
+- *The release* (edmd.release = 'contact_update'; 'at_once' is the cascade
+  above).  The sleeping grains on a grain that wakes are not tested at once:
+  ``wake`` flags them (``loose``), and at the next contact update, after the
+  sleep test, each one wakes unless it is held then.  A support that is
+  asleep again by then still holds them, so a grain woken by a weak hit no
+  longer wakes the ones above it (docs/results.md, 'Releasing at the contact
+  update').
 """
 from __future__ import annotations
 
