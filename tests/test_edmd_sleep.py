@@ -109,7 +109,7 @@ def test_a_woken_grain_wakes_the_grains_it_held():
 
 
 @pytest.mark.parametrize("spun", [False, True])
-def test_with_release_at_the_contact_update_the_held_grains_wait_for_it(spun):
+def test_with_release_at_the_contact_update_the_held_grains_wait_for_it(spun, tmp_path):
     """The column above with edmd.release = 'contact_update': when the lower
     grain wakes, the upper one stays asleep, flagged, until the contact update
     (the drag update at 0.01 t0).  There, after the sleep test, it is released
@@ -117,12 +117,14 @@ def test_with_release_at_the_contact_update_the_held_grains_wait_for_it(spun):
     again and holds it; spun (rim speed 1 sqrt(g d), not slow, and with
     edmd.sleep_margin = 0 never trapped, though the sleeping grain above cages
     it; 0.01 t0 is too short to fall through its 1e-3 d gap onto its supports)
-    it is awake still, and the upper grain wakes there."""
+    it is awake still, and the upper grain wakes there.  A state saved while
+    the flag waits keeps it."""
     theta = math.radians(30.0)
     s = math.sin(theta)
     bed = _pocket(theta, extra=[(5.0 + 2 * s, math.cos(theta), True),
                                 (5.0 + s, 2 * math.cos(theta), False)])
-    sim = Simulation(_pocket_scene("edmd.release=contact_update", "edmd.sleep_margin=0"), bed)
+    scene = _pocket_scene("edmd.release=contact_update", "edmd.sleep_margin=0")
+    sim = Simulation(scene, bed)
     assert sim.asleep[2] and sim.asleep[4]
     c.wake(sim.st, 2, 0.0)
     if spun:
@@ -130,6 +132,9 @@ def test_with_release_at_the_contact_update_the_held_grains_wait_for_it(spun):
     assert not sim.asleep[2] and sim.asleep[4] and sim.arr.loose[4] == 1
     sim.advance(0.0099)
     assert sim.asleep[4] and sim.events["wake"] == 1
+    sim.save(tmp_path / "state.npz")
+    sim = Simulation.load(scene, tmp_path / "state.npz")
+    assert sim.arr.loose[4] == 1
     sim.advance(0.01)
     assert sim.asleep[2] != spun and sim.asleep[4] != spun
     assert sim.events["wake"] == (2 if spun else 1)
