@@ -159,8 +159,7 @@ def side_by_side(label: str, edmd_scene, liggghts_scene, folder: Path) -> dict:
         lg, pd.read_csv(folder / f"{label}-liggghts" / "timeseries.csv")).items()})
     out[f"{label}_speed_ratio_edmd_over_liggghts"] = (out[f"{label}_edmd_sim_t0_per_wall_s"]
                                                       / out[f"{label}_liggghts_sim_t0_per_wall_s"])
-    # edmd with frictional lasting contacts (edmd.contacts), on the same bed, updated at
-    # the drag updates and every 0.001 t0 (edmd.contact_steps = 10)
+    # edmd with frictional lasting contacts (edmd.contacts), on the same bed
     for name, sets in FRICTIONAL_VARIANTS:
         f = run_scene(edmd_scene.replace(**sets), "edmd", folder / f"{label}-edmd-{name}",
                       bed_file=folder / f"{label}-edmd" / "bed.csv")

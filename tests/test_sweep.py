@@ -171,10 +171,13 @@ def test_the_friction_sweeps_run_both_contact_models_on_the_hard_limits_beds(nam
         by_bed.setdefault(key, set()).add(what)
         assert r.scene.run.snapshot_interval == r.scene.run.duration
     for key, what in by_bed.items():
-        frictional = ({("frictional", "none", 1, "at_once"),
-                       ("frictional", "liggghts", 1, "at_once")} if dims == 2 else {("frictional", "none", 1, "at_once"),
-                                         ("frictional", "none", 10, "at_once"),
-                                         ("frictional", "none", 10, "contact_update")})
+        if dims == 2:
+            frictional = {("frictional", "none", 1, "at_once"),
+                          ("frictional", "liggghts", 1, "at_once")}
+        else:
+            frictional = {("frictional", "none", 1, "at_once"),
+                          ("frictional", "none", 10, "at_once"),
+                          ("frictional", "none", 10, "contact_update")}
         assert {w[1] for w in what if w[0] == "edmd"} == {
             ("smooth", "none", 1, "at_once"), ("smooth", "liggghts", 1, "at_once")} | frictional
         assert {w[1] for w in what if w[0] == "liggghts"} >= {0.01, 0.005, 0.0025}

@@ -56,9 +56,10 @@ def contact_arrays(scene, n: int) -> dict:
     """The frictional contacts' records (core.record_contact; dummies when
     smooth), the stalled grains' flags (core.process_collision), the flags
     of grains to release (core.wake) and the friction test's scratch
-    (core.friction_held)."""
-    shape = (n, c.FRICTION_SLOTS) if scene.edmd.contacts == "frictional" else (1, 1)
-    cols = c.FRICTION_EDGES * c.SUPPORT_SLOTS
+    (core.friction_held; dummies when smooth)."""
+    frictional = scene.edmd.contacts == "frictional"
+    shape = (n, c.FRICTION_SLOTS) if frictional else (1, 1)
+    cols = c.FRICTION_EDGES * c.SUPPORT_SLOTS if frictional else 1
     cone_f, cone_i, cone_g = c.cone_work(6, cols)
     return {"fr_partner": np.full(shape, -1, np.int64), "fr_impulse": np.zeros(shape),
             "stalled": np.zeros(n, np.int64), "loose": np.zeros(n, np.int64),
@@ -198,7 +199,8 @@ class Simulation:
                       ev_partner=np.full(n, -1, np.int64), heap=np.arange(n, dtype=np.int64),
                       hpos=np.arange(n, dtype=np.int64), awake=np.zeros(n, np.int64),
                       work=np.zeros(2 * n, np.int64),
-                      head=np.full(ncx * ncy * ncz, -1, np.int64), nrm=np.zeros((c.SUPPORT_SLOTS, 3)),
+                      head=np.full(ncx * ncy * ncz, -1, np.int64),
+                      nrm=np.zeros((c.SUPPORT_SLOTS, 3)),
                       cnt=np.zeros(c.NC, np.int64), acc=np.zeros(1),
                       log=np.zeros((max(log_events, 1), 4)),
                       fl=np.array([float(y_surface), float(y_surface)]), **fb,
